@@ -5,7 +5,7 @@ PIP    := $(PY) -m pip
 STAMP  := $(VENV)/.installed
 OUT    ?= demo_out
 
-.PHONY: setup demo test test-slow bench reproduce-full clean-cache clean
+.PHONY: setup demo test test-slow bench reproduce-full agents-train agents-evaluate clean-cache clean
 
 setup: $(STAMP)
 
@@ -36,6 +36,34 @@ bench: setup
 
 reproduce-full: setup
 	$(VENV)/bin/slider-chain reproduce --full --out examples/reproduction
+
+# The committed agents: 3 seeds x {PPO, SAC} x {unjam, position} with the budgets of
+# agents/hyperparams/*.yml (one core each; ~3.5 h in total on this machine), then the models
+# (model.zip, vecnormalize.pkl, run.json, eval/) are copied to agents/models/.
+SEEDS ?= 1 2 3
+agents-train: setup
+	for algo in ppo sac; do for task in unjam position; do for s in $(SEEDS); do \
+	  NUMBA_NUM_THREADS=1 $(VENV)/bin/slider-chain train --algo $$algo --task $$task --seed $$s \
+	    --out runs/$${algo}_$${task}_s$$s --eval-freq $$([ $$task = unjam ] && echo 5000 || echo 10000) \
+	    --no-progress-bar || exit 1; \
+	  mkdir -p agents/models/$${algo}_$${task}_s$$s/eval; \
+	  cp runs/$${algo}_$${task}_s$$s/model.zip runs/$${algo}_$${task}_s$$s/vecnormalize.pkl \
+	     runs/$${algo}_$${task}_s$$s/run.json agents/models/$${algo}_$${task}_s$$s/; \
+	  cp runs/$${algo}_$${task}_s$$s/eval/*.npz agents/models/$${algo}_$${task}_s$$s/eval/; \
+	done; done; done
+
+# The evaluation tables of agents/results/ (and the README): every policy on the 128 eval states.
+agents-evaluate: setup
+	NUMBA_NUM_THREADS=1 $(VENV)/bin/slider-chain evaluate --task unjam --out agents/results --quiet \
+	  --policy best-fixed --policy eq11 --policy tension \
+	  --policy "PPO=agents/models/ppo_unjam_s*/model.zip" --policy "SAC=agents/models/sac_unjam_s*/model.zip" \
+	  --policy per-state
+	NUMBA_NUM_THREADS=1 $(VENV)/bin/slider-chain evaluate --task position --out agents/results --quiet \
+	  --policy best-fixed --policy best-fixed:0.1 --policy eq11 --policy tension \
+	  --policy "PPO=agents/models/ppo_position_s*/model.zip" --policy "SAC=agents/models/sac_position_s*/model.zip" \
+	  --policy per-state --reference best-fixed:0.1
+	$(VENV)/bin/slider-chain evaluate --task unjam --curves "agents/models/*_unjam_s*" --out agents/results
+	$(VENV)/bin/slider-chain evaluate --task position --curves "agents/models/*_position_s*" --out agents/results
 
 # numba's on-disk cache does not notice edits of a jitted function's callees in other files:
 # clear it after changing a kernel.
