@@ -59,9 +59,9 @@ agents-evaluate: setup
 	  --policy "PPO=agents/models/ppo_unjam_s*/model.zip" --policy "SAC=agents/models/sac_unjam_s*/model.zip" \
 	  --policy per-state
 	NUMBA_NUM_THREADS=1 $(VENV)/bin/slider-chain evaluate --task position --out agents/results --quiet \
-	  --policy best-fixed --policy best-fixed:0.1 --policy eq11 --policy tension \
+	  --policy best-fixed --policy best-fixed:0.15 --policy eq11 --policy tension \
 	  --policy "PPO=agents/models/ppo_position_s*/model.zip" --policy "SAC=agents/models/sac_position_s*/model.zip" \
-	  --policy per-state --reference best-fixed:0.1
+	  --policy per-state --reference best-fixed:0.15
 	$(VENV)/bin/slider-chain evaluate --task unjam --curves "agents/models/*_unjam_s*" --out agents/results
 	$(VENV)/bin/slider-chain evaluate --task position --curves "agents/models/*_position_s*" --out agents/results
 

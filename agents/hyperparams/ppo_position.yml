@@ -5,7 +5,7 @@
 # deterministic policy drifted into sub-threshold swings that never creep (truncated episodes).
 SliderChainPosition-v0:
   n_envs: 16
-  n_timesteps: !!float 1.5e5
+  n_timesteps: !!float 3e5
   policy: 'MlpPolicy'
   normalize: "dict(norm_obs=True, norm_reward=True)"
   n_steps: 128           # x 16 envs = 2048 transitions per update

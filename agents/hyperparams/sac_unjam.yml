@@ -2,7 +2,7 @@
 # One gradient step per transition (gradient_steps = n_envs with train_freq 1).
 SliderChain-v0:
   n_envs: 8
-  n_timesteps: !!float 2e4
+  n_timesteps: !!float 4e4
   policy: 'MlpPolicy'
   normalize: "dict(norm_obs=True, norm_reward=True)"
   learning_rate: !!float 3e-4
