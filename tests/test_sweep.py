@@ -366,8 +366,10 @@ def test_sigkill_mid_sweep_then_rerun_is_bit_identical(tmp_path):
 def test_ctrl_c_stops_promptly_and_keeps_committed_chunks(tmp_path):
     path = str(tmp_path / "i.zarr")
     cmd = [sys.executable, "-m", "slider_env.cli", "sweep", "--store", path, "--two-amp", "0.021",
-           "--n-sliders", "8", "--l0", "100", "--seeds", "1,2", "--half-cycles", "1500",
+           "--n-sliders", "8", "--l0", "100", "--seeds", "1,2", "--half-cycles", "30000",
            "--warmup", "0", "--chunk", "50", "--workers", "2", "--quiet"]
+    # 30000 half-cycles per run (seconds of work): long enough that the sweep cannot finish
+    # between the first committed chunk and the signal (1500 could, on a quiet machine).
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)
     t0 = time.monotonic()
