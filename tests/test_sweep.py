@@ -368,10 +368,13 @@ def test_ctrl_c_stops_promptly_and_keeps_committed_chunks(tmp_path):
     cmd = [sys.executable, "-m", "slider_env.cli", "sweep", "--store", path, "--two-amp", "0.021",
            "--n-sliders", "8", "--l0", "100", "--seeds", "1,2", "--half-cycles", "30000",
            "--warmup", "0", "--chunk", "50", "--workers", "2", "--quiet"]
-    # 30000 half-cycles per run (seconds of work): long enough that the sweep cannot finish
-    # between the first committed chunk and the signal (1500 could, on a quiet machine).
+    # 30000 half-cycles per run (seconds of work): the sweep cannot finish between the first
+    # committed chunk and the signal. SIGINT is reset to its default in the child: a test run
+    # started in the background (`make test &`, some CI runners) inherits SIGINT *ignored*, and
+    # Python then installs no KeyboardInterrupt handler, unlike a sweep started at a terminal.
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
+                            start_new_session=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     t0 = time.monotonic()
     while not any(50 <= d < t for d, t in _progress(path).values()):
         if proc.poll() is not None or time.monotonic() - t0 > 120:
