@@ -183,6 +183,8 @@ class SliderChainEnv(gym.Env[np.ndarray, np.ndarray]):
       with heat 11.6e-3 (no fixed amplitude lands more than ~70 % in one swing); the eq.-11 rule
       (safety 0.93) lands 93 % with heat 18.9e-3 (it aims short and corrects); the tension
       heuristic 91 % with 17.0e-3; the per-state bound lands 100 % with 11.8e-3.
+    * learned (PPO, SAC; 3 seeds each, README "Evaluation of the agents"): unjam SAC 8.97e-3
+      (-0.5 %), PPO 9.13e-3 (+1.2 %); position SAC 93 % at 20.1e-3, PPO 89 % at 17.6e-3.
 
     ## Arguments
 
@@ -200,6 +202,21 @@ class SliderChainEnv(gym.Env[np.ndarray, np.ndarray]):
 
     Same seed (and options), same episode, bit for bit. The env pickles (``SubprocVecEnv``,
     ``AsyncVectorEnv``) and ``copy.deepcopy`` gives an independent copy (no shared state).
+
+    ## Vectorized environment
+
+    ``gym.make_vec("SliderChain-v0", num_envs=K)`` (and ``"SliderChainPosition-v0"``) returns
+    ``vector.SliderChainVectorEnv``: all K chains advance by one half-cycle in one compiled call
+    (numba ``prange`` over the chains), ``NEXT_STEP`` autoreset (declared in its metadata, as
+    Gymnasium's ``CartPoleVectorEnv``); observations, rewards and flags equal ``SyncVectorEnv``
+    over this env bit for bit (``tests/test_vector_env.py``). ``slider_env.sb3.SB3VecEnv`` wraps
+    it for stable-baselines3 (``terminal_observation``, ``TimeLimit.truncated``).
+
+    ## Version History
+
+    * v0: initial version (2026-12): tasks "unjam" and "position", exact event-driven solver,
+      full and partial observations, train/eval banks of jammed states (bank version in
+      ``banks.BANK_VERSION``).
 
     ## Decisions (lead)
 
