@@ -154,11 +154,6 @@ class ObservationDecoder:
             raise ValueError("the spring tensions are only in the full observation (observation='full')")
         return obs[:, : self.n - 1].astype(np.float64) * self.bounds
 
-    def action(self, two_amp) -> np.ndarray:
-        """Actions [K, 1] (float32) of amplitudes 2A [K] (clipped to [0, 2A_max])."""
-        ta = np.clip(np.asarray(two_amp, dtype=np.float64), 0.0, self.two_amp_max)
-        return np.clip(2.0 * ta / self.two_amp_max - 1.0, -1.0, 1.0).astype(np.float32).reshape(-1, 1)
-
 
 def _as_batch(obs) -> tuple[np.ndarray, bool]:
     o = np.asarray(obs, dtype=np.float32)
@@ -489,7 +484,7 @@ def search_best_fixed(evaluate: Callable[[float], tuple], grid: Sequence[float],
     return select_best(grid, succ, heat, success_tol), succ, heat
 
 
-def _fixed_episode(env, task, bank, index, two_amp, action) -> tuple[bool, float, int]:
+def _fixed_episode(env, task, bank, index, action) -> tuple[bool, float, int]:
     """A fixed-amplitude episode without the policy machinery (the search's inner loop)."""
     env.reset(options={"bank": bank, "index": int(index)})
     steps = 0
@@ -531,7 +526,7 @@ def fixed_amplitude_table(task: str, bank: str, grid: Sequence[float] = DEFAULT_
     for j in it:
         a = u.action_for_two_amp(grid[j])
         for k, i in enumerate(indices):
-            succ[k, j], heat[k, j], steps[k, j] = _fixed_episode(env, task, bank, i, grid[j], a)
+            succ[k, j], heat[k, j], steps[k, j] = _fixed_episode(env, task, bank, i, a)
     env.close()
     out = {"grid": np.array(grid), "indices": np.array(indices), "success": succ, "heat": heat,
            "steps": steps, "wall_s": np.array(time.perf_counter() - t0)}

@@ -205,19 +205,25 @@ def _boot_idx(n_states: int, n_boot: int, seed: int) -> np.ndarray:
     return np.random.default_rng(seed).integers(0, n_states, size=(n_boot, n_states))
 
 
+def _interval(vals) -> list:
+    """The percentile 95 % interval of bootstrap replicates."""
+    return [float(np.percentile(vals, 2.5)), float(np.percentile(vals, 97.5))]
+
+
 def _ci(stat_fn, M: np.ndarray, idx: np.ndarray) -> list:
     """Percentile 95 % CI of stat_fn(M[:, resampled states]) (M is [seeds, states])."""
-    vals = np.array([stat_fn(M[:, i]) for i in idx])
-    return [float(np.percentile(vals, 2.5)), float(np.percentile(vals, 97.5))]
+    return _interval(np.array([stat_fn(M[:, i]) for i in idx]))
+
+
+def _matrix(episodes: list[list[B.Episode]], name: str) -> np.ndarray:
+    """[seeds, states] float array of one ``Episode`` field."""
+    return np.array([[getattr(e, name) for e in eps] for eps in episodes], dtype=float)
 
 
 def summarize(episodes: list[list[B.Episode]], n_boot: int = N_BOOT, seed: int = 0) -> dict:
     """Statistics of one row: ``episodes[seed][state]`` (the same states for every seed)."""
-    H = np.array([[e.heat for e in eps] for eps in episodes])
-    S = np.array([[e.success for e in eps] for eps in episodes], dtype=float)
-    steps = np.array([[e.steps for e in eps] for eps in episodes], dtype=float)
-    W = np.array([[e.work for e in eps] for eps in episodes])
-    Dd = np.array([[e.dissipation for e in eps] for eps in episodes])
+    H, S, steps = _matrix(episodes, "heat"), _matrix(episodes, "success"), _matrix(episodes, "steps")
+    W, Dd = _matrix(episodes, "work"), _matrix(episodes, "dissipation")
     idx = _boot_idx(H.shape[1], n_boot, seed)
     med = lambda M: float(np.median(M))  # noqa: E731
     out = {
@@ -237,17 +243,15 @@ def paired_delta(eps: list[list[B.Episode]], ref: list[list[B.Episode]], n_boot:
                  seed: int = 1) -> dict:
     """Relative difference of mean heat (row / ref - 1) and of success rate, with paired
     bootstrap CIs (states resampled jointly)."""
-    H = np.array([[e.heat for e in x] for x in eps]).mean(axis=0)
-    R = np.array([[e.heat for e in x] for x in ref]).mean(axis=0)
-    S = np.array([[e.success for e in x] for x in eps], dtype=float).mean(axis=0)
-    Sr = np.array([[e.success for e in x] for x in ref], dtype=float).mean(axis=0)
+    H, R = _matrix(eps, "heat").mean(axis=0), _matrix(ref, "heat").mean(axis=0)
+    S, Sr = _matrix(eps, "success").mean(axis=0), _matrix(ref, "success").mean(axis=0)
     idx = _boot_idx(H.size, n_boot, seed)
     rel = H[idx].mean(axis=1) / R[idx].mean(axis=1) - 1.0
     ds = S[idx].mean(axis=1) - Sr[idx].mean(axis=1)
     return {"rel_mean_heat": float(H.mean() / R.mean() - 1.0),
-            "rel_mean_heat_ci": [float(np.percentile(rel, 2.5)), float(np.percentile(rel, 97.5))],
+            "rel_mean_heat_ci": _interval(rel),
             "success_diff": float(S.mean() - Sr.mean()),
-            "success_diff_ci": [float(np.percentile(ds, 2.5)), float(np.percentile(ds, 97.5))]}
+            "success_diff_ci": _interval(ds)}
 
 
 # ---------------------------------------------------------------------------------- tables, plots
