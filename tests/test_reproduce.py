@@ -52,3 +52,21 @@ def test_quick_reproduction_end_to_end(tmp_path):
     r2 = subprocess.run([sys.executable, "-m", "slider_env.cli", "reproduce", "--quick", "--figs", "7",
                          "--out", str(tmp_path)], capture_output=True, text=True, timeout=600)
     assert r2.returncode == 0
+
+
+def test_draw_only_draws_complete_figures_and_lists_pending_ones(tmp_path):
+    from slider_env.reproduce import run_reproduction
+    from slider_env.reproduce.run import figure_status
+    from slider_env.sweep.store import SweepStore
+
+    with pytest.raises(ValueError, match="--draw-only needs an existing store"):
+        run_reproduction("quick", (7,), tmp_path / "none", simulate=False)
+    run_reproduction("quick", (7,), tmp_path, workers=1, progress=False)   # 4 runs of 1000 hc
+    report = run_reproduction("quick", (7, 8), tmp_path, simulate=False).read_text()
+    with SweepStore(tmp_path / "store.zarr", mode="r") as st:
+        ready, pending = figure_status(build_plan("quick", (7, 8)), st)
+    assert ready == [7] and [p.number for p in pending] == [8]
+    assert pending[0].runs_complete == 0 and pending[0].half_cycles_done == 0
+    assert "## Figures not drawn yet" in report and "| 8 | 0 of 1 |" in report
+    assert "| 7 |" in report and "drawing only" in report and "| 8 | fig." not in report
+    assert (tmp_path / "fig_7.png").exists() and not (tmp_path / "fig_8.png").exists()

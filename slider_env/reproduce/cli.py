@@ -15,6 +15,9 @@ def register(sub) -> None:
     p.add_argument("--engine", default="local", choices=["local", "ray"])
     p.add_argument("--address", default=None, help="Ray cluster address (with --engine ray)")
     p.add_argument("--workers", type=int, default=None, help="parallel processes (default: all cores)")
+    p.add_argument("--draw-only", action="store_true",
+                   help="simulate nothing: draw the figures whose runs are complete in the store and "
+                        "list the others as pending (for a long --full run under way or stopped)")
     p.set_defaults(func=_cmd, mode="quick")
 
 
@@ -28,6 +31,7 @@ def _cmd(a) -> int:
             figs = tuple(int(x) for x in a.figs.split(",") if x.strip())
         except ValueError:
             raise ValueError(f"--figs must be comma-separated figure numbers among {FIGURES}, got {a.figs!r}") from None
-    path = run_reproduction(a.mode, figs, a.out, engine=a.engine, address=a.address, workers=a.workers)
+    path = run_reproduction(a.mode, figs, a.out, engine=a.engine, address=a.address, workers=a.workers,
+                            simulate=not a.draw_only)
     print(f"wrote {path}")
     return 0

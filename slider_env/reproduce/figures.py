@@ -89,16 +89,20 @@ def fig_2(runs, load, out_dir):
             r = load(spec)
             t = np.arange(1, len(r) + 1) / 2.0
             ax.plot(t, r.xg - r.xg[0] + r.jump[0], lw=1, label=_solver_label(spec))
-            means[_solver_label(spec)] = (r.jump.mean(), r.jump.std(ddof=1) / math.sqrt(len(r)), len(r))
+            # batch means (10 batches): creep near 2A* is intermittent, so the naive
+            # std/sqrt(n) underestimates the error of the mean many times over
+            means[_solver_label(spec)] = (r.jump.mean(), A.batch_means_se(r.jump, n_batches=10), len(r))
         ax.set_xlabel(r"$t$ (thermal cycles)")
         ax.set_ylabel(r"$\tilde x_g(t) - \tilde x_g(0)$")
         ax.set_title(f"2A = {a} (2A* = {PAPER.two_amp_critical:.6f})")
         ax.legend(fontsize=7)
         vals = "; ".join(f"{k}: {m:.3g} +- {s:.2g} ({n} hc)" for k, (m, s, n) in means.items())
+        vals += " (+- batch-means SE, 10 batches)"
         spread = max(m for m, _, _ in means.values()) - min(m for m, _, _ in means.values())
         se = math.sqrt(sum(s**2 for _, s, _ in means.values()))
         verdict = ("agrees: trajectories differ (chaos), mean creep consistent across dt"
-                   if spread <= 3 * se + 0.05 else f"differs: mean creep spread {spread:.3g} > 3 SE")
+                   if spread <= 3 * se + 0.05 else f"differs: mean creep spread {spread:.3g} > 3 SE "
+                   f"(batch-means SE, combined {se:.2g})")
         rows.append(Row(f"fig. 2, 2A = {a}: mean creep per half-cycle by solver", "chaotic, slow creep near 2A*; "
                         "statistics independent of dt", vals, "from the same seeded state", verdict))
     return FigureResult(2, "Centre of mass x_g(t) for three time steps", _save(fig, out_dir, 2, CAPTION), rows)

@@ -10,15 +10,21 @@ from .. import __version__
 
 
 def write_report(out_dir, results, mode: str, wall_s: float, command: str, n_runs: int,
-                 n_half_cycles: int) -> Path:
+                 n_half_cycles: int, pending=(), simulated: bool = True) -> Path:
+    """Write REPRODUCTION.md: a header, one table row per compared quantity, the figures.
+
+    ``pending`` lists figures (``run.Pending``) not drawn because their runs are incomplete;
+    ``simulated`` says whether this invocation ran the simulations (else it only drew).
+    """
     out = Path(out_dir) / "REPRODUCTION.md"
+    what = "simulation (resumed from the store) and drawing" if simulated else "drawing only, from the store"
     lines = [
         "# Reproduction of Eur. Phys. J. E 37:112 (2014), figures 2-11",
         "",
         f"- command: `{command}`",
         f"- mode: **{mode}** ({'the paper' + chr(39) + 's run lengths' if mode == 'full' else 'reduced run lengths'}), "
-        f"{n_runs} runs, {n_half_cycles:,} half-cycles simulated in total",
-        f"- wall time: {wall_s / 60:.1f} min on {platform.machine()} ({_cpus()} cores), slider-chain {__version__}, "
+        f"{n_runs} runs, {n_half_cycles:,} half-cycles planned in total",
+        f"- wall time of this invocation ({what}): {wall_s / 60:.1f} min on {platform.machine()} ({_cpus()} cores), slider-chain {__version__}, "
         f"{datetime.date.today().isoformat()}",
         "- solver: exact (event-driven, no time step) unless a row names the Verlet time step",
         "- parameters unless stated: N = 30, l0 = 1000, tan(alpha) = 0.25, mu_d = 0.5, mu_s = 0.6;"
@@ -26,9 +32,17 @@ def write_report(out_dir, results, mode: str, wall_s: float, command: str, n_run
         "- run lengths are in half-cycles (hc) after the warm-up; seeds are per group of figures"
         " (see `slider_env/reproduce/plan.py`); confidence intervals are 95 %",
         "",
-        "| fig. | quantity | paper | ours | run | verdict |",
-        "|---|---|---|---|---|---|",
     ]
+    if pending:
+        lines += ["## Figures not drawn yet", "",
+                  "Some of their runs are not complete in the store; the same command without "
+                  "`--draw-only` continues them where they stopped.", "",
+                  "| fig. | runs complete | half-cycles done |", "|---|---|---|"]
+        lines += [f"| {p.number} | {p.runs_complete} of {p.runs} | {p.half_cycles_done:,} of "
+                  f"{p.half_cycles:,} ({100 * p.half_cycles_done / max(p.half_cycles, 1):.0f} %) |"
+                  for p in pending]
+        lines += ["", "## Results", ""]
+    lines += ["| fig. | quantity | paper | ours | run | verdict |", "|---|---|---|---|---|---|"]
     for res in results:
         for r in res.rows:
             lines.append(f"| {res.number} | {_md(r.quantity)} | {_md(r.paper)} | {_md(r.ours)} | "

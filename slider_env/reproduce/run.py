@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 from ..sweep.engines import run_sweep
@@ -14,18 +15,57 @@ from .plan import FIGURES, build_plan
 from .report import write_report
 
 
+@dataclass(frozen=True)
+class Pending:
+    """A figure not drawn because some of its runs are not (yet) complete in the store."""
+
+    number: int
+    runs_complete: int
+    runs: int
+    half_cycles_done: int
+    half_cycles: int
+
+
+def figure_status(plan, store) -> tuple[list[int], list[Pending]]:
+    """Split ``plan.figures`` into those whose runs are all complete in ``store`` and the rest.
+
+    A run counts as complete when the store holds at least the planned number of half-cycles
+    (warm-up included) for it.
+    """
+    done = {i.run_id: i.done for i in store.runs()}
+    ready, pending = [], []
+    for f in plan.figures:
+        specs = list(plan.runs[f].values())
+        have = [min(done.get(s.run_id, 0), s.total) for s in specs]
+        n_ok = sum(h >= s.total for h, s in zip(have, specs))
+        if n_ok == len(specs):
+            ready.append(f)
+        else:
+            pending.append(Pending(f, n_ok, len(specs), sum(have), sum(s.total for s in specs)))
+    return ready, pending
+
+
 def run_reproduction(mode: str = "quick", figures=FIGURES, out_dir="reproduction",
                      engine: str = "local", address=None, workers=None, progress=None,
-                     command: str | None = None):
-    """Simulate (resumably) and draw the requested figures; returns the REPRODUCTION.md path."""
+                     command: str | None = None, simulate: bool = True):
+    """Simulate (resumably) and draw the requested figures; returns the REPRODUCTION.md path.
+
+    With ``simulate=False`` nothing is simulated: the figures whose runs are complete in the
+    store are drawn, and the others are listed in REPRODUCTION.md as pending with their
+    progress (for a long ``--full`` reproduction that is still under way, or was stopped).
+    """
     plan = build_plan(mode, figures)
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     store_path = out / "store.zarr"
+    if not simulate and not store_path.exists():
+        raise ValueError(f"--draw-only needs an existing store, and {str(store_path)!r} does not exist: "
+                         "run the reproduction without --draw-only first")
+    out.mkdir(parents=True, exist_ok=True)
     runs = plan.all_runs()
     t0 = time.perf_counter()
-    run_sweep(Sweep(tuple(runs)), store_path, engine=engine, address=address, workers=workers,
-              progress=progress)
+    if simulate:
+        run_sweep(Sweep(tuple(runs)), store_path, engine=engine, address=address, workers=workers,
+                  progress=progress)
     cache = {}
     with SweepStore(store_path, mode="r") as st:
         def load(spec):
@@ -33,7 +73,9 @@ def run_reproduction(mode: str = "quick", figures=FIGURES, out_dir="reproduction
                 cache[spec.run_id] = load_run(st, spec.run_id, require_complete=True)
             return cache[spec.run_id]
 
-        results = [FIGURE_FUNCTIONS[f](plan.runs[f], load, out) for f in plan.figures]
+        ready, pending = figure_status(plan, st)
+        results = [FIGURE_FUNCTIONS[f](plan.runs[f], load, out) for f in ready]
     wall = time.perf_counter() - t0
     cmd = command or "slider-chain reproduce " + " ".join(sys.argv[2:])
-    return write_report(out, results, mode, wall, cmd, len(runs), sum(r.total for r in runs))
+    return write_report(out, results, mode, wall, cmd, len(runs), sum(r.total for r in runs),
+                        pending=pending, simulated=simulate)
