@@ -227,6 +227,58 @@ def test_tpl_right_censoring_handled():
     assert 1 / dropped.tau_cut - 1 / tau > 4 * sd_lam
 
 
+
+def sample_tpl_from(b, tau, n, rng, t_lo, t_max=20_000):
+    """n durations from P(t) ~ t^b exp(-t/tau) on t_lo..t_max (inverse CDF)."""
+    t = np.arange(t_lo, t_max + 1, dtype=float)
+    cdf = np.cumsum(t**b * np.exp(-t / tau))
+    cdf /= cdf[-1]
+    return t_lo + np.searchsorted(cdf, rng.random(n), side="right")
+
+
+def test_ks_distance_small_for_the_true_law_large_for_a_wrong_one():
+    # n = 4000 draws: the KS distance of the true law is below the 1 % critical value
+    # 1.63 / sqrt(n) = 0.026 (conservative for a discrete law); b off by 0.5 gives D > 0.1.
+    rng = np.random.default_rng(11)
+    t = sample_tpl(-1.5, 205.0, 4000, rng)
+    true = A.fit_truncated_power_law(t, ci=False)
+    assert A.ks_distance(t, true) < 1.63 / math.sqrt(t.size)
+
+    class Law:  # the true parameters, independent of the fit
+        def __init__(self, b):
+            self.b = b
+
+        def sf(self, x):
+            return A.truncated_power_law_sf(x, self.b, 205.0)
+
+    assert A.ks_distance(t, Law(-1.5)) < 1.63 / math.sqrt(t.size)
+    assert A.ks_distance(t, Law(-1.0)) > 0.1
+    with pytest.raises(ValueError, match="t_min"):
+        A.ks_distance(t, true, t_min=10**6)
+
+
+def test_select_t_min_finds_where_the_tail_law_starts():
+    # A bulk of short durations (geometric, p = 0.6, kept below 10) under a truncated power law
+    # b = -1.5, tau_cut = 205 that starts at t = 10: the KS choice of t_min must land near 10
+    # (8 ... 14: a few durations on either side fit both laws) and the fit above it must
+    # contain the truth in its 95 % CIs, while the fit from t_min = 1 fits the data worse (KS)
+    # and its CI of b excludes the truth.
+    rng = np.random.default_rng(12)
+    bulk = rng.geometric(0.6, 20_000)
+    bulk = bulk[bulk < 10][:14_000]
+    tail = sample_tpl_from(-1.5, 205.0, 6000, rng, t_lo=10)
+    t = rng.permutation(np.concatenate([bulk, tail]))
+    sel = A.select_t_min(t, min_tail=200)
+    assert 8 <= sel.t_min <= 14, sel.candidates
+    assert sel.fit.b_ci[0] < -1.5 < sel.fit.b_ci[1]
+    assert sel.fit.tau_cut_ci[0] < 205.0 < sel.fit.tau_cut_ci[1]
+    assert sel.ks == min(sel.ks_values) and sel.t_min in sel.candidates
+    naive = A.fit_truncated_power_law(t)
+    assert not naive.b_ci[0] < -1.5 < naive.b_ci[1]
+    assert A.ks_distance(t, naive) > 5 * sel.ks
+    with pytest.raises(ValueError, match="min_tail"):
+        A.select_t_min(t[:50], min_tail=100)
+
 def test_tpl_pure_power_law_is_not_rejected():
     rng = np.random.default_rng(6)
     b, n = -1.8, 2000

@@ -16,8 +16,9 @@ from .distributions import (Histogram, JumpMoments, central_second_moment, jump_
                             jump_moments, raw_second_moment)
 from .fits import (EvenOddRatio, GeometricFit, GoodnessOfFit, TruncatedPowerLawFit,
                    binned_goodness_of_fit, even_odd_ratio, fit_geometric,
-                   fit_truncated_power_law, local_even_odd_ratio, truncated_power_law_log_z,
-                   truncated_power_law_logpmf, truncated_power_law_sf)
+                   TailSelection, fit_truncated_power_law, ks_distance, local_even_odd_ratio,
+                   select_t_min, truncated_power_law_log_z, truncated_power_law_logpmf,
+                   truncated_power_law_sf)
 from .periods import Durations, Periods, classify, durations, pool_durations, split_periods
 from .profiles import (AgeProfile, AgeingTrend, age_profile, BranchSlopes, Correlation, KeySliders, ageing_trend,
                        branch_slopes, correlation, delta_lm, dilation_mask, first_jump_correlation,
@@ -35,6 +36,7 @@ __all__ = [
     "GeometricFit", "TruncatedPowerLawFit", "EvenOddRatio", "GoodnessOfFit", "fit_geometric",
     "fit_truncated_power_law", "truncated_power_law_log_z", "truncated_power_law_logpmf",
     "truncated_power_law_sf", "even_odd_ratio", "local_even_odd_ratio", "binned_goodness_of_fit",
+    "TailSelection", "ks_distance", "select_t_min",
     # profiles
     "BranchSlopes", "KeySliders", "AgeingTrend", "AgeProfile", "age_profile", "Correlation", "slider_positions",
     "slider_displacements", "dilation_mask", "spring_slopes", "predicted_slopes", "branch_slopes",

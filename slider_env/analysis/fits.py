@@ -407,6 +407,82 @@ def fit_truncated_power_law(complete, censored=(), t_min: int = 1, level: float 
                                 t_min, level)
 
 
+
+def ks_distance(durations, law, t_min: int = 1) -> float:
+    """Kolmogorov-Smirnov distance D = max_t |F_n(t) - F(t)| of the complete durations >= t_min.
+
+    F_n is the empirical CDF of those durations, F(t) = 1 - law.sf(t + 1) / law.sf(t_min) the
+    law's (conditioned on T >= t_min); both are step functions on the integers, so the maximum
+    is attained at a data value u or just below it (u - 1), where both are evaluated.
+    """
+    t = as_durations(durations, "durations", 1)
+    t_min = check_int(t_min, "t_min", 1)
+    t = np.sort(t[t >= t_min])
+    if t.size == 0:
+        raise ValueError(f"durations hold no value >= t_min={t_min}")
+    u = np.unique(t)
+    pts = np.unique(np.concatenate([u, np.maximum(u - 1, t_min)]))
+    f_emp = np.searchsorted(t, pts, side="right") / t.size
+    s = np.asarray(law.sf(np.concatenate([[float(t_min)], pts + 1.0])), dtype=float)
+    f_law = 1.0 - s[1:] / s[0]
+    return float(np.max(np.abs(f_emp - f_law)))
+
+
+@dataclass(frozen=True)
+class TailSelection:
+    """The t_min chosen by ``select_t_min`` and the fit above it.
+
+    Attributes:
+        t_min: the chosen smallest duration of the fitted tail.
+        fit: ``TruncatedPowerLawFit`` of the durations >= t_min (with CIs).
+        ks: its KS distance (the smallest over the candidates).
+        candidates, ks_values: every t_min tried and its KS distance.
+    """
+
+    t_min: int
+    fit: TruncatedPowerLawFit
+    ks: float
+    candidates: tuple
+    ks_values: tuple
+
+
+def select_t_min(complete, censored=(), min_tail: int = 100, max_candidates: int = 40,
+                 level: float = 0.95) -> TailSelection:
+    """Clauset-Shalizi-Newman choice of t_min for the truncated power law (as the ``powerlaw`` package).
+
+    For each candidate t_min (at most ``max_candidates`` distinct durations, log-spaced, each
+    leaving at least ``min_tail`` complete durations >= t_min) the law is fitted by MLE to the
+    durations >= t_min and its KS distance computed; the t_min of the smallest distance is
+    kept and refitted with confidence intervals. Below t_min the durations follow another law
+    (here: the short rests between creep jumps) and are not data for the tail's (b, tau_cut).
+    Censored lengths enter each fit (``fit_truncated_power_law``) but not the KS distance.
+    """
+    n = as_durations(complete, "complete")
+    c = as_durations(censored, "censored")
+    min_tail = check_int(min_tail, "min_tail", 2)
+    max_candidates = check_int(max_candidates, "max_candidates", 1)
+    u = np.unique(n)
+    tail = n.size - np.searchsorted(np.sort(n), u, side="left")  # durations >= each u
+    u = u[tail >= min_tail]
+    if u.size == 0:
+        raise ValueError(f"complete must hold at least min_tail={min_tail} durations, got {n.size}")
+    if u.size > max_candidates:
+        idx = np.unique(np.round(np.geomspace(1, u.size, max_candidates)).astype(int) - 1)
+        u = u[idx]
+    cands, ks = [], []
+    for t0 in u.tolist():
+        try:
+            f = fit_truncated_power_law(n, c, t_min=int(t0), ci=False)
+        except ValueError:  # e.g. every duration >= t0 equal
+            continue
+        cands.append(int(t0))
+        ks.append(ks_distance(n, f, int(t0)))
+    if not cands:
+        raise ValueError("no candidate t_min gave a fit")
+    best = int(np.argmin(ks))
+    fit = fit_truncated_power_law(n, c, t_min=cands[best], level=level)
+    return TailSelection(cands[best], fit, float(ks[best]), tuple(cands), tuple(ks))
+
 # ======================================================================== even / odd durations
 
 

@@ -76,6 +76,35 @@ def _solver_label(spec):
     return "exact" if p.solver == "exact" else f"Verlet dt={p.dt:g}"
 
 
+def _tau_verdict(fits) -> str:
+    """Verdict on tau_cut ~ 205: CIs open to infinity (a pure power law not rejected) carry no
+    evidence either way and are counted apart."""
+    ok = sum(1 for f in fits if math.isfinite(f.tau_cut_ci[1]) and f.tau_cut_ci[0] <= 205 <= f.tau_cut_ci[1])
+    open_ = sum(1 for f in fits if not math.isfinite(f.tau_cut_ci[1]))
+    bad = len(fits) - ok - open_
+    finite = [f.tau_cut for f in fits if math.isfinite(f.tau_cut)]
+    span = f"; finite estimates {min(finite):.3g} ... {max(finite):.3g}" if finite else ""
+    counts = (f"205 inside a bounded CI at {ok}, outside at {bad}, CI unbounded (pure power law "
+              f"not rejected) at {open_} of {len(fits)} amplitudes{span}")
+    if ok and not bad:
+        head = "agrees" if not open_ else "agrees where bounded"
+    elif bad and not ok:
+        head = "differs"
+    elif bad:
+        head = "partly"
+    else:
+        head = "not measured"
+    return f"{head}: {counts}"
+
+
+def _amplitude_axis(ax):
+    """2A tick labels that do not overlap (amplitudes 1e-4 apart)."""
+    from matplotlib.ticker import MaxNLocator
+
+    ax.xaxis.set_major_locator(MaxNLocator(4))
+    ax.tick_params(axis="x", labelrotation=20)
+
+
 # ------------------------------------------------------------------------------- fig. 2
 def fig_2(runs, load, out_dir):
     plt = _plt()
@@ -230,9 +259,10 @@ def fig_5(runs, load, out_dir):
                          yerr=np.array([[fits[a][0].mean - fits[a][0].mean_ci[0], fits[a][0].mean_ci[1] - fits[a][0].mean]
                                         for a in amps]).T, fmt="o-")
     axes[1].set_xlabel(r"$2A_\theta$")
+    _amplitude_axis(axes[1])
     axes[1].set_ylabel("mean survival time of creep (half-cycles)")
     rows = []
-    gofs = []
+    gofs, kss = [], []
     for a in amps:
         f, dur, spec = fits[a]
         try:
@@ -240,14 +270,17 @@ def fig_5(runs, load, out_dir):
             gofs.append(g.p_value)
         except ValueError:
             gofs.append(float("nan"))
+        kss.append(A.ks_distance(dur.complete, f))
     if len(amps) >= 3:
         rho = stats.spearmanr(amps, [fits[a][0].mean for a in amps])
         spec = fits[amps[0]][2]
         rows.append(Row("fig. 5: creep durations exponential (geometric MLE, binned chi2 p-values)",
                         "exponential for every A",
-                        ", ".join(f"{a}: p={g:.2g} (n={fits[a][1].complete.size})" for a, g in zip(amps, gofs)),
+                        ", ".join(f"{a}: p={g:.2g}, KS D={k:.3f} (n={fits[a][1].complete.size})"
+                                  for a, g, k in zip(amps, gofs, kss)),
                         _len(spec), "agrees" if np.nanmin(gofs) > 0.001 else
-                        f"differs at some amplitudes (min p = {np.nanmin(gofs):.2g})"))
+                        f"differs at some amplitudes (min p = {np.nanmin(gofs):.2g}), by at most "
+                        f"{max(kss):.3f} in the CDF (KS distance)"))
         rows.append(Row("fig. 5 inset: mean survival time of creep vs 2A",
                         "grows with 2A",
                         ", ".join(f"{a}: {_fmt_ci(fits[a][0].mean, fits[a][0].mean_ci)}" for a in amps)
@@ -264,13 +297,17 @@ def fig_6(runs, load, out_dir):
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.4))
     d = _durations(runs, load, "quiescent")
     fits = {}
+    dens_min = 1.0
     for a, (dur, spec) in d.items():
         if dur.complete.size < 10:
             continue
         try:
-            f = A.fit_truncated_power_law(dur.complete, dur.censored)
+            # the tail law holds above a t_min chosen by KS distance (Clauset et al.); below it
+            # are the short rests between creep jumps, another population
+            sel = A.select_t_min(dur.complete, dur.censored, min_tail=min(100, dur.complete.size))
         except ValueError:
             continue
+        f = sel.fit
         fits[a] = (f, dur, spec)
         tmax = int(dur.complete.max())
         edges = np.unique(np.round(np.logspace(0, math.log10(tmax + 1), 30)).astype(int))
@@ -279,12 +316,16 @@ def fig_6(runs, load, out_dir):
         centers = np.sqrt(edges[:-1] * np.maximum(edges[1:] - 1, edges[:-1]))
         dens = cnt / widths / dur.complete.size
         axes[0].plot(centers, np.where(dens > 0, dens, np.nan), "o", ms=2.5, label=f"{a}")
-        t = np.arange(1, tmax + 1)
-        axes[0].plot(t, f.pmf(t), "-", lw=0.6, color=axes[0].lines[-1].get_color())
+        dens_min = min(dens_min, dens[dens > 0].min())
+        # the fit, scaled to the fraction of durations >= t_min, over the observed range
+        t = np.unique(np.round(np.geomspace(f.t_min, tmax, 200)).astype(int))
+        w = np.mean(dur.complete >= f.t_min)
+        axes[0].plot(t, w * f.pmf(t), "-", lw=0.7, color=axes[0].lines[-1].get_color())
     axes[0].set_xscale("log")
     axes[0].set_yscale("log")
     axes[0].set_xlabel("quiescent-period duration $t$ (half-cycles)")
     axes[0].set_ylabel(r"$P(t)$")
+    axes[0].set_ylim(dens_min / 10, 2.0)
     axes[0].legend(fontsize=6, ncol=2)
     amps = sorted(fits)
     rows = []
@@ -293,13 +334,14 @@ def fig_6(runs, load, out_dir):
         bci = np.array([fits[a][0].b_ci for a in amps])
         axes[1].errorbar(amps, b, yerr=np.abs(bci.T - np.array(b)), fmt="o-")
         axes[1].set_xlabel(r"$2A_\theta$")
+        _amplitude_axis(axes[1])
         axes[1].set_ylabel(r"exponent $b$ of $t^b e^{-t/\tau_{cut}}$")
         spec = fits[amps[0]][2]
-        taus = ", ".join(f"{a}: {_fmt_ci(fits[a][0].tau_cut, fits[a][0].tau_cut_ci)}" for a in amps)
-        tau_ok = [a for a in amps if fits[a][0].tau_cut_ci[0] <= 205 <= fits[a][0].tau_cut_ci[1]]
-        rows.append(Row("fig. 6: cut-off tau_cut of a t^b exp(-t/tau_cut) (MLE, 95% profile CI)",
+        taus = ", ".join(f"{a}: {_fmt_ci(fits[a][0].tau_cut, fits[a][0].tau_cut_ci)} (t >= {fits[a][0].t_min}, "
+                         f"n = {fits[a][0].n_complete})" for a in amps)
+        rows.append(Row("fig. 6: cut-off tau_cut of a t^b exp(-t/tau_cut) (MLE above a KS-chosen t_min, 95% profile CI)",
                         "tau_cut ~ 205 half-cycles, constant in 2A", taus, _len(spec),
-                        f"205 inside the CI for {len(tau_ok)}/{len(amps)} amplitudes"))
+                        _tau_verdict([fits[a][0] for a in amps])))
         rho = stats.spearmanr(amps, b) if len(amps) >= 3 else None
         rows.append(Row("fig. 6 inset: exponent b vs 2A", "b decreases as 2A grows",
                         ", ".join(f"{a}: {_fmt_ci(fits[a][0].b, fits[a][0].b_ci)}" for a in amps)
@@ -309,7 +351,7 @@ def fig_6(runs, load, out_dir):
         for a in amps:
             f, dur, spec = fits[a]
             try:
-                r = A.local_even_odd_ratio(dur.complete, law=f, t_lo=2, t_hi=60)
+                r = A.local_even_odd_ratio(dur.complete, censored=dur.censored, t_lo=2, t_hi=60)
                 eo.append((a, r))
             except ValueError:
                 pass
@@ -318,7 +360,8 @@ def fig_6(runs, load, out_dir):
             rows.append(Row("fig. 6: even durations more likely than odd (local even/odd ratio, 2 <= t <= 60)",
                             "even durations more likely than odd",
                             ", ".join(f"{a}: {_fmt_ci(r.ratio, r.ci)}" for a, r in eo), _len(spec),
-                            f"ratio > 1 significantly for {pooled_ok}/{len(eo)} amplitudes"))
+                            ("agrees" if pooled_ok == len(eo) else "partly") +
+                            f": ratio > 1 significantly for {pooled_ok}/{len(eo)} amplitudes"))
     else:
         rows.append(Row("fig. 6", "power law with cut-off, tau_cut ~ 205", "too few quiescent periods", "-",
                         "not measured (run too short)"))
