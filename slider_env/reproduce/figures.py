@@ -281,6 +281,28 @@ def fig_5(runs, load, out_dir):
                         _len(spec), "agrees" if np.nanmin(gofs) > 0.001 else
                         f"differs at some amplitudes (min p = {np.nanmin(gofs):.2g}), by at most "
                         f"{max(kss):.3f} in the CDF (KS distance)"))
+        tail = []  # the geometric law for t >= 2 (durations shifted by one), and P(1) against it
+        for a in amps:
+            f, dur, spec = fits[a]
+            c2, k2 = dur.complete[dur.complete >= 2] - 1, dur.censored[dur.censored >= 2] - 1
+            if c2.size < 3:
+                continue
+            f2 = A.fit_geometric(c2, k2)
+            try:
+                p2 = A.binned_goodness_of_fit(c2, f2, n_params=1).p_value
+            except ValueError:
+                p2 = float("nan")
+            one = np.sum(dur.complete == 1) / (dur.complete.size * f.p)
+            tail.append((a, p2, one))
+        if tail:
+            rows.append(Row("fig. 5: creep durations t >= 2 geometric; P(t = 1) against the geometric law",
+                            "exponential for every A",
+                            ", ".join(f"{a}: p(t >= 2) = {p2:.2g}, P(1) obs/geometric = {one:.2f}"
+                                      for a, p2, one in tail), _len(spec),
+                            ("agrees for t >= 2" if np.nanmin([p for _, p, _ in tail]) > 0.001 else
+                             f"differs for t >= 2 too (min p = {np.nanmin([p for _, p, _ in tail]):.2g})")
+                            + f"; one-half-cycle creep periods {min(o for *_, o in tail):.2f}"
+                              f"-{max(o for *_, o in tail):.2f} x the geometric law"))
         rows.append(Row("fig. 5 inset: mean survival time of creep vs 2A",
                         "grows with 2A",
                         ", ".join(f"{a}: {_fmt_ci(fits[a][0].mean, fits[a][0].mean_ci)}" for a in amps)
