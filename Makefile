@@ -5,7 +5,7 @@ PIP    := $(PY) -m pip
 STAMP  := $(VENV)/.installed
 OUT    ?= demo_out
 
-.PHONY: setup demo test test-slow bench reproduce-full agents-train agents-evaluate clean-cache clean
+.PHONY: setup demo test test-slow bench reproduce-full reproduce-report agents-train agents-evaluate clean-cache clean
 
 setup: $(STAMP)
 
@@ -34,8 +34,13 @@ test-slow: setup
 bench: setup
 	$(PY) benchmarks/run.py
 
+# The paper's lengths (~8 core-hours); resumable: rerun to continue after a stop or a kill.
 reproduce-full: setup
 	$(VENV)/bin/slider-chain reproduce --full --out examples/reproduction
+
+# Redraw REPRODUCTION.md from the store without simulating (incomplete figures listed as pending).
+reproduce-report: setup
+	$(VENV)/bin/slider-chain reproduce --full --draw-only --out examples/reproduction
 
 # The committed agents: 3 seeds x {PPO, SAC} x {unjam, position} with the budgets of
 # agents/hyperparams/*.yml (one core each; ~3.5 h in total on this machine), then the models

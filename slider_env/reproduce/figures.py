@@ -260,6 +260,7 @@ def fig_5(runs, load, out_dir):
                                         for a in amps]).T, fmt="o-")
     axes[1].set_xlabel(r"$2A_\theta$")
     _amplitude_axis(axes[1])
+    axes[1].set_yscale("log")  # it spans two decades between 0.0073 and 0.0079
     axes[1].set_ylabel("mean survival time of creep (half-cycles)")
     rows = []
     gofs, kss = [], []
