@@ -553,7 +553,7 @@ def fig_10(runs, load, out_dir):
         rows.append(Row("fig. 10a: <v_g> near and below 2A* (eq. 11 predicts 0 below 2A*)",
                         "departs from eq. 11 in the vicinity of the transition",
                         ", ".join(f"mu_s={m}, 2A={a}: {v:.3g}" for m, a, v in sorted(below) if a >= 0.0071),
-                        f"{items[0][2].half_cycles} hc per point", "agrees" if any(v > 0.05 for _, a, v in below
+                        "per point: the lengths of plan.py (full: 1e4 hc, 5e3 at mu_s = 0.51, 4e3 at N = 60, 1e3 at N = 120)", "agrees" if any(v > 0.05 for _, a, v in below
                                                                        if a >= 0.0071) else "differs"))
     return FigureResult(10, "Mean creep per half-cycle vs 2A", _save(fig, out_dir, 10,
                         "N = 30, l0 = 10^3, mu_d = 0.5, tan(alpha) = 0.25, mu_s as labelled; (b) mu_s = 0.6, N l0 = 3 10^4"), rows)
@@ -599,14 +599,14 @@ def fig_11(runs, load, out_dir):
         rows.append(Row("fig. 11a: peak of the jump variance (2A at the peak; range above half maximum)",
                         "peak in the intermittent range; range narrows as mu_s - mu_d falls",
                         ", ".join(f"mu_s={m}: peak {widths[m][0]:.4g}, range [{widths[m][2][0]:.4g}, {widths[m][2][1]:.4g}]" for m in ms),
-                        f"{mus[str(ms[0])][0][2].half_cycles if str(ms[0]) in mus else ''} hc per point",
+                        "per point: the lengths of plan.py (full: 1e4 hc, 5e3 at mu_s = 0.51, 4e3 at N = 60, 1e3 at N = 120)",
                         _trend_verdict([widths[m][2][1] - widths[m][2][0] for m in ms], increasing=True)))
     if nwidth:
         nn = sorted(nwidth)
         rows.append(Row("fig. 11b: variance peak vs N (2A/2A* at the peak; range above half maximum)",
                         "range narrows as N grows",
                         ", ".join(f"N={n}: peak {nwidth[n][0]:.3g}, range [{nwidth[n][2][0]:.3g}, {nwidth[n][2][1]:.3g}]" for n in nn),
-                        "see plan", _trend_verdict([nwidth[n][2][1] - nwidth[n][2][0] for n in nn], increasing=False)))
+                        "per point: the lengths of plan.py (full: 1e4 hc, 5e3 at mu_s = 0.51, 4e3 at N = 60, 1e3 at N = 120)", _trend_verdict([nwidth[n][2][1] - nwidth[n][2][0] for n in nn], increasing=False)))
     return FigureResult(11, "Second moment (variance) of the jump distribution", _save(fig, out_dir, 11,
                         "N = 30, l0 = 10^3, mu_d = 0.5, tan(alpha) = 0.25, mu_s as labelled; (b) mu_s = 0.6, N l0 = 3 10^4"), rows)
 
