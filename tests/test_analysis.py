@@ -12,15 +12,15 @@ from slider_env import analysis as A
 # ============================================================== helpers (independent of the library)
 
 
-def sample_tpl(b, tau, n, rng, t_max=20_000, even_factor=1.0):
-    """Draw n durations from P(t) ~ t^b exp(-t/tau) (x even_factor for even t) on 1..t_max by
+def sample_tpl(b, tau, n, rng, t_max=20_000, even_factor=1.0, t_lo=1):
+    """Draw n durations from P(t) ~ t^b exp(-t/tau) (x even_factor for even t) on t_lo..t_max by
     inverse CDF."""
-    t = np.arange(1, t_max + 1, dtype=float)
+    t = np.arange(t_lo, t_max + 1, dtype=float)
     w = t**b * (np.exp(-t / tau) if np.isfinite(tau) else 1.0)
-    w[1::2] *= even_factor
+    w[t % 2 == 0] *= even_factor
     cdf = np.cumsum(w)
     cdf /= cdf[-1]
-    return 1 + np.searchsorted(cdf, rng.random(n), side="right")
+    return t_lo + np.searchsorted(cdf, rng.random(n), side="right")
 
 
 def tpl_fisher_sd(b, tau, n, t_max=20_000):
@@ -228,14 +228,6 @@ def test_tpl_right_censoring_handled():
 
 
 
-def sample_tpl_from(b, tau, n, rng, t_lo, t_max=20_000):
-    """n durations from P(t) ~ t^b exp(-t/tau) on t_lo..t_max (inverse CDF)."""
-    t = np.arange(t_lo, t_max + 1, dtype=float)
-    cdf = np.cumsum(t**b * np.exp(-t / tau))
-    cdf /= cdf[-1]
-    return t_lo + np.searchsorted(cdf, rng.random(n), side="right")
-
-
 def test_ks_distance_small_for_the_true_law_large_for_a_wrong_one():
     # n = 4000 draws: the KS distance of the true law is below the 1 % critical value
     # 1.63 / sqrt(n) = 0.026 (conservative for a discrete law); b off by 0.5 gives D > 0.1.
@@ -266,7 +258,7 @@ def test_select_t_min_finds_where_the_tail_law_starts():
     rng = np.random.default_rng(12)
     bulk = rng.geometric(0.6, 20_000)
     bulk = bulk[bulk < 10][:14_000]
-    tail = sample_tpl_from(-1.5, 205.0, 6000, rng, t_lo=10)
+    tail = sample_tpl(-1.5, 205.0, 6000, rng, t_lo=10)
     t = rng.permutation(np.concatenate([bulk, tail]))
     sel = A.select_t_min(t, min_tail=200)
     assert 8 <= sel.t_min <= 14, sel.candidates

@@ -97,6 +97,15 @@ def _tau_verdict(fits) -> str:
     return f"{head}: {counts}"
 
 
+def _point_lengths(runs) -> str:
+    """Run length per point of a scan, from the specs: '10000 hc (mu_s=0.55, ...); 5000 hc (...)'."""
+    groups = {}
+    for role, spec in runs.items():
+        groups.setdefault(spec.half_cycles, set()).add(role.split()[0])
+    return "per point: " + "; ".join(f"{n} hc ({', '.join(sorted(g))})"
+                                     for n, g in sorted(groups.items(), reverse=True))
+
+
 def _amplitude_axis(ax):
     """2A tick labels that do not overlap (amplitudes 1e-4 apart)."""
     from matplotlib.ticker import MaxNLocator
@@ -264,6 +273,7 @@ def fig_5(runs, load, out_dir):
     axes[1].set_ylabel("mean survival time of creep (half-cycles)")
     rows = []
     gofs, kss = [], []
+    tail = []  # the geometric law for t >= 2 (durations shifted by one), and P(1) against it
     for a in amps:
         f, dur, spec = fits[a]
         try:
@@ -272,6 +282,15 @@ def fig_5(runs, load, out_dir):
         except ValueError:
             gofs.append(float("nan"))
         kss.append(A.ks_distance(dur.complete, f))
+        c2, k2 = dur.complete[dur.complete >= 2] - 1, dur.censored[dur.censored >= 2] - 1
+        if c2.size < 3:
+            continue
+        f2 = A.fit_geometric(c2, k2)
+        try:
+            p2 = A.binned_goodness_of_fit(c2, f2, n_params=1).p_value
+        except ValueError:
+            p2 = float("nan")
+        tail.append((a, p2, np.sum(dur.complete == 1) / (dur.complete.size * f.p)))
     if len(amps) >= 3:
         rho = stats.spearmanr(amps, [fits[a][0].mean for a in amps])
         spec = fits[amps[0]][2]
@@ -282,19 +301,6 @@ def fig_5(runs, load, out_dir):
                         _len(spec), "agrees" if np.nanmin(gofs) > 0.001 else
                         f"differs at some amplitudes (min p = {np.nanmin(gofs):.2g}), by at most "
                         f"{max(kss):.3f} in the CDF (KS distance)"))
-        tail = []  # the geometric law for t >= 2 (durations shifted by one), and P(1) against it
-        for a in amps:
-            f, dur, spec = fits[a]
-            c2, k2 = dur.complete[dur.complete >= 2] - 1, dur.censored[dur.censored >= 2] - 1
-            if c2.size < 3:
-                continue
-            f2 = A.fit_geometric(c2, k2)
-            try:
-                p2 = A.binned_goodness_of_fit(c2, f2, n_params=1).p_value
-            except ValueError:
-                p2 = float("nan")
-            one = np.sum(dur.complete == 1) / (dur.complete.size * f.p)
-            tail.append((a, p2, one))
         if tail:
             rows.append(Row("fig. 5: creep durations t >= 2 geometric; P(t = 1) against the geometric law",
                             "exponential for every A",
@@ -553,7 +559,7 @@ def fig_10(runs, load, out_dir):
         rows.append(Row("fig. 10a: <v_g> near and below 2A* (eq. 11 predicts 0 below 2A*)",
                         "departs from eq. 11 in the vicinity of the transition",
                         ", ".join(f"mu_s={m}, 2A={a}: {v:.3g}" for m, a, v in sorted(below) if a >= 0.0071),
-                        "per point: the lengths of plan.py (full: 1e4 hc, 5e3 at mu_s = 0.51, 4e3 at N = 60, 1e3 at N = 120)", "agrees" if any(v > 0.05 for _, a, v in below
+                        _point_lengths(runs), "agrees" if any(v > 0.05 for _, a, v in below
                                                                        if a >= 0.0071) else "differs"))
     return FigureResult(10, "Mean creep per half-cycle vs 2A", _save(fig, out_dir, 10,
                         "N = 30, l0 = 10^3, mu_d = 0.5, tan(alpha) = 0.25, mu_s as labelled; (b) mu_s = 0.6, N l0 = 3 10^4"), rows)
@@ -599,14 +605,14 @@ def fig_11(runs, load, out_dir):
         rows.append(Row("fig. 11a: peak of the jump variance (2A at the peak; range above half maximum)",
                         "peak in the intermittent range; range narrows as mu_s - mu_d falls",
                         ", ".join(f"mu_s={m}: peak {widths[m][0]:.4g}, range [{widths[m][2][0]:.4g}, {widths[m][2][1]:.4g}]" for m in ms),
-                        "per point: the lengths of plan.py (full: 1e4 hc, 5e3 at mu_s = 0.51, 4e3 at N = 60, 1e3 at N = 120)",
+                        _point_lengths(runs),
                         _trend_verdict([widths[m][2][1] - widths[m][2][0] for m in ms], increasing=True)))
     if nwidth:
         nn = sorted(nwidth)
         rows.append(Row("fig. 11b: variance peak vs N (2A/2A* at the peak; range above half maximum)",
                         "range narrows as N grows",
                         ", ".join(f"N={n}: peak {nwidth[n][0]:.3g}, range [{nwidth[n][2][0]:.3g}, {nwidth[n][2][1]:.3g}]" for n in nn),
-                        "per point: the lengths of plan.py (full: 1e4 hc, 5e3 at mu_s = 0.51, 4e3 at N = 60, 1e3 at N = 120)", _trend_verdict([nwidth[n][2][1] - nwidth[n][2][0] for n in nn], increasing=False)))
+                        _point_lengths(runs), _trend_verdict([nwidth[n][2][1] - nwidth[n][2][0] for n in nn], increasing=False)))
     return FigureResult(11, "Second moment (variance) of the jump distribution", _save(fig, out_dir, 11,
                         "N = 30, l0 = 10^3, mu_d = 0.5, tan(alpha) = 0.25, mu_s as labelled; (b) mu_s = 0.6, N l0 = 3 10^4"), rows)
 
