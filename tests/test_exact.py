@@ -136,18 +136,26 @@ def test_two_sliders_against_closed_form(solver):
     assert np.all(ref[2:] > 0)
 
 
+def _batch_means(x, nb=20):
+    """(mean, standard error from nb batch means): the jumps are correlated in time."""
+    b = x[: len(x) // nb * nb].reshape(nb, -1).mean(axis=1)
+    return float(x.mean()), float(b.std(ddof=1) / np.sqrt(nb))
+
+
 def test_quasi_static_limit_is_the_limit_of_mu_s_to_mu_d():
     """The mu_s = mu_d solver is the limit of the dynamics as mu_s -> mu_d: at 2A = 0.009 the
-    mean creep of the dynamic chain approaches eq. 11 (exact at mu_s = mu_d) roughly like
-    (mu_s - mu_d): measured excesses 0.18 (mu_s = 0.55) and 0.06 (0.51). 100 half-cycles each,
-    standard errors 0.07 and 0.012."""
+    mean creep of the dynamic chain exceeds eq. 11 (exact at mu_s = mu_d) by an amount that
+    shrinks with mu_s - mu_d, roughly in proportion. Measured (seed 1, batch-means errors):
+    0.114 +- 0.029 over 800 half-cycles at mu_s = 0.55 and 0.0225 +- 0.0097 over 200 at 0.51
+    (seeds 2, 3: 0.119 / 0.024 and 0.087 / 0.022). The bands below are about 3 errors wide."""
     qs = simulate(ChainParams(mu_s=0.5), 0.009, 50, warmup=50, seed=1).records.jump.mean()
     assert qs == pytest.approx(P.eq11_creep(0.009), rel=1e-8)
-    dev = []
-    for mus in (0.55, 0.51):
-        j = simulate(ChainParams(mu_s=mus), 0.009, 100, warmup=50, seed=1).records.jump
-        dev.append(j.mean() - qs)
-    assert 0.08 < dev[0] < 0.35 and 0.0 < dev[1] < 0.12 and dev[1] < 0.6 * dev[0]
+    d0, s0 = _batch_means(simulate(ChainParams(mu_s=0.55), 0.009, 800, warmup=50, seed=1).records.jump)
+    d1, s1 = _batch_means(simulate(ChainParams(mu_s=0.51), 0.009, 200, warmup=50, seed=1).records.jump)
+    d0 -= qs
+    d1 -= qs
+    assert 0.03 < d0 < 0.3 and -0.01 < d1 < 0.06
+    assert d1 < 0.5 * d0 and d0 - d1 > 2.0 * np.hypot(s0, s1)
 
 
 def test_state_exactly_at_threshold():

@@ -1,9 +1,15 @@
 """Golden-trajectory regression: the simulator's output is pinned (tests/golden/).
 
-The dynamics is chaotic (a 1e-13 perturbation reaches O(1) within ~10 half-cycles), so a run on
-a different CPU, libm or compiler agrees with the pinned one only for its first half-cycles:
-those are compared everywhere to 1e-9; the whole trajectory is compared bit for bit where the
-platform fingerprint matches the one that generated the file (the CI machines)."""
+The dynamics is chaotic: a difference in the last bits grows ~30x per half-cycle (measured when
+the exact solver changed from version 1 to 2: 2e-11 on x_g ~ 1.5e4 after one half-cycle, then
+1.9e-10, 8.0e-9, 2.7e-6, ...), so a run on a different CPU, libm or compiler agrees with the
+pinned one only for its first half-cycles: half-cycle t (t = 0, 1, 2) is compared everywhere to
+a relative tolerance 1e-11 * 40^t: event times are exact to the root finders' tolerance
+(EVENT_RTOL = 1e-12, the dissipation of version 2 differs from version 1 by 4e-12 after one
+half-cycle), times that growth, with a margin; the whole
+trajectory is compared bit for bit where the platform fingerprint matches the one that
+generated the file (the CI machines). Regenerate with tests/golden/make_golden.py after a
+deliberate change of the dynamics (last: exact solver version 2, see README)."""
 
 import json
 from pathlib import Path
@@ -33,7 +39,10 @@ def test_golden_trajectory(name):
     got = {"xg": r.xg, "springs": r.springs, "work": r.work, "dissipation": r.dissipation}
     for key, val in got.items():
         ref = z[f"{name}_{key}"]
-        np.testing.assert_allclose(val[:3], ref[:3], rtol=0, atol=1e-9 * max(1.0, np.abs(ref[:3]).max()))
+        for t in range(3):
+            scale = max(1.0, float(np.abs(ref[t]).max()))
+            np.testing.assert_allclose(val[t], ref[t], rtol=0, atol=1e-11 * 40.0**t * scale,
+                                       err_msg=f"{name}/{key} half-cycle {t}")
     meta = json.loads(str(z["meta"]))
     if meta["fingerprint"] == mod.fingerprint():
         for key, val in got.items():

@@ -33,6 +33,7 @@ from .layout import (ERR_NONFINITE, ERR_REARR, OK, PH_L0, PH_MAXREARR, PH_MUS, P
                      R_NSTART, R_NSTOP, R_SIZE, R_THETA, R_WORK, R_XG, SC_OFFSET, SC_THETA,
                      SOLVER_EXACT, SOLVER_VERLET, WF_A, WF_AO, WF_F, WF_FO, WF_UO, WF_V, WF_VO,
                      WI_CE, WI_CS, WI_ST)
+from .profiling import P_SIZE, P_T_HALF, add_ticks, ticks
 from .quasistatic import half_cycle_quasistatic
 from .verlet import rearrange_plain, rearrange_verlet
 
@@ -116,6 +117,11 @@ def rearrange(u, wf, wi, wq, l0th, phys, qtab, omtab, qoff, woff, out):
 def half_cycle(u, sc, target, phys, wf, wi, wq, qtab, omtab, qoff, woff, out):
     """Drive theta from sc[SC_THETA] to ``target``; fill the record ``out``; return a status."""
     N = u.size
+    prof = out.size > R_SIZE
+    if prof:
+        th0 = ticks()
+        for k in range(R_SIZE + P_SIZE):
+            out[k] = 0.0
     for k in range(R_SIZE):
         out[k] = 0.0
     s = phys[PH_SIN]
@@ -178,6 +184,8 @@ def half_cycle(u, sc, target, phys, wf, wi, wq, qtab, omtab, qoff, woff, out):
     if status == OK:
         recentre(u, sc)
     out[R_XG] = centre_of_mass(u, sc, l0)
+    if prof:
+        add_ticks(out, P_T_HALF, th0)
     return status
 
 

@@ -61,19 +61,18 @@ WF_P = 5          # exact: modal "position" coefficient of mode k of the cluster
 WF_VM = 6         # exact: modal velocity coefficient
 WF_OM = 7         # exact: modal angular frequency
 WF_M2V = 8        # exact: bound on |d^2 v_n / dt^2| of slider n
-WF_M2X = 9        # exact: bound on |d^2 x_n / dt^2|
+WF_M4V = 9        # exact: bound on |d^4 v_n / dt^4| of slider n
 WF_TOLV = 10      # exact: velocity tolerance of slider n
 WF_T0 = 11        # exact: reference time of the cluster starting at a
 WF_CNT = 12       # exact: next internal event time of the cluster starting at a
 WF_JT = 13        # exact: next start time of the resting slider j
 WF_YD = 14        # exact: scratch, modal velocities
 WF_YDD = 15       # exact: scratch, modal accelerations
-WF_ACC = 16       # exact: scratch, accelerations at build time
+WF_Y3 = 16        # exact: scratch
 WF_F = 17         # Verlet: forces at the end of the step
 WF_FO = 18        # Verlet: forces at the start of the step
-WF_M3V = 19       # exact: bound on |d^3 v_n / dt^3| of slider n
-WF_Y3 = 20        # exact: scratch, modal third derivatives
-WF_SIZE = 21
+WF_HZ = 19        # exact stop search: time up to which slider n is certified not to stop
+WF_SIZE = 20
 
 # ---------------------------------------------------------------- integer workspace rows: int64[WI_SIZE, N]
 WI_ST = 0         # 0 at rest, +1 sliding down, -1 sliding up
@@ -82,7 +81,11 @@ WI_CB = 2         # exact: last slider of the cluster starting at a
 WI_CNS = 3        # exact: slider of the next internal event of the cluster starting at a
 WI_CID = 4        # exact: first slider of the cluster of sliding slider n (-1 at rest)
 WI_CE = 5         # Verlet: last slider of each cluster
-WI_SIZE = 6
+WI_CNK = 6        # exact: kind of that event: EV_STOP (slider WI_CNS stops) or EV_START (it starts)
+WI_MON = 7        # exact: resting neighbours whose start the cluster's search watches (1 left, 2 right)
+WI_SIZE = 8
+EV_STOP = 0
+EV_START = 1
 
 # ---------------------------------------------------------------- status codes
 OK = 0
