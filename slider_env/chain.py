@@ -170,6 +170,26 @@ class Chain:
         self._wf[:] = 0.0
         self._wi[:] = 0
 
+    def set_params(self, params: ChainParams) -> None:
+        """Swap the physical parameters (l0, alpha, friction) of this chain, keeping its
+        workspaces: the state is left as it is (set it next, e.g. with ``set_state``).
+
+        ``params`` must have this chain's N and solver and be quasi-static (mu_s == mu_d) exactly
+        when the current ones are, since those fix the workspaces and mode tables; else
+        ``ValueError``. Used by the randomised environments, whose chain changes its physics at
+        every reset.
+        """
+        if not isinstance(params, ChainParams):
+            raise ValueError(f"params must be a ChainParams, got {type(params).__name__}")
+        old = self.params
+        if (params.n_sliders, params.solver, params.quasistatic) != (old.n_sliders, old.solver, old.quasistatic):
+            raise ValueError(
+                "set_params keeps the workspaces: n_sliders, solver and quasistatic must not change "
+                f"(have {(old.n_sliders, old.solver, old.quasistatic)}, got "
+                f"{(params.n_sliders, params.solver, params.quasistatic)})")
+        self.params = params
+        self._phys = kernel_params(params)
+
     @property
     def state(self) -> ChainState:
         return ChainState(self._u.copy(), float(self._sc[L.SC_THETA]), float(self._sc[L.SC_OFFSET]))

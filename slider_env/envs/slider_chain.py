@@ -239,6 +239,10 @@ class SliderChainEnv(gym.Env[np.ndarray, np.ndarray]):
                             delta=delta, two_amp_max=two_amp_max, heat_unit=heat_unit,
                             progress_bonus=progress_bonus, success_bonus=success_bonus,
                             observation=observation, history=history, bank=bank, bank_file=bank_file)
+        self._init_components(c, render_mode)
+
+    def _init_components(self, c: SimpleNamespace, render_mode) -> None:
+        """Set the env up from validated components (``make_components``; subclasses pass their own)."""
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, "
                              f"got {render_mode!r}")
@@ -275,8 +279,7 @@ class SliderChainEnv(gym.Env[np.ndarray, np.ndarray]):
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        u, sc, bank, index = draw_start(lambda: self.np_random, self.banks, self.default_bank,
-                                        options, self.params)
+        u, sc, bank, index = self._draw_start(options)
         self.chain.set_state(ChainState(u, float(sc[L.SC_THETA]), float(sc[L.SC_OFFSET])), validate=False)
         self._clear_episode()
         self._xg0 = float(centre_of_mass(u, sc, self.params.l0))
@@ -288,6 +291,10 @@ class SliderChainEnv(gym.Env[np.ndarray, np.ndarray]):
         if self.render_mode == "human":
             self.render()
         return self._observation(), info
+
+    def _draw_start(self, options):
+        """(u, sc, bank, index) of a reset (``draw_start``; a subclass may also change the physics)."""
+        return draw_start(lambda: self.np_random, self.banks, self.default_bank, options, self.params)
 
     def step(self, action):
         if not self._ready:

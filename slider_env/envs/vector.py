@@ -110,10 +110,11 @@ class SliderChainVectorEnv(VectorEnv):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, "
                              f"got {render_mode!r}")
-        unknown = set(env_kwargs) - set(_ENV_KWARGS)
+        unknown = set(env_kwargs) - set(self._env_kwarg_names())
         if unknown:
             raise TypeError(f"unexpected keyword argument(s) {sorted(unknown)}")
-        c = make_components(task=task, **env_kwargs)
+        c = self._make_components(task, env_kwargs)
+        self._components = c
         prefer_workqueue_threading()
         self.env_kwargs = dict(task=task, **env_kwargs)
         self.num_envs = K = int(num_envs)
@@ -133,6 +134,7 @@ class SliderChainVectorEnv(VectorEnv):
         self.observation_space = batch_space(self.single_observation_space, K)
         N = p.n_sliders
         self._phys = kernel_params(p)
+        self._PHYS = np.tile(self._phys, (K, 1))  # per-chain parameters of run_batch (all equal here)
         self._tables = mode_tables(p)
         exact = p.solver == "exact" and not p.quasistatic
         self._U = np.zeros((K, N))
@@ -159,7 +161,20 @@ class SliderChainVectorEnv(VectorEnv):
         self.start_index = [None] * K
         self._ready = False
 
+    @staticmethod
+    def _env_kwarg_names() -> tuple:
+        """The single env's keyword arguments this vector env accepts."""
+        return _ENV_KWARGS
+
+    @staticmethod
+    def _make_components(task: str, env_kwargs: dict):
+        return make_components(task=task, **env_kwargs)
+
     # ------------------------------------------------------------------ seeding and reset
+    def _draw_row_start(self, i: int, options):
+        """(u, sc, bank, index) of sub-env i's reset (``draw_start`` with its generator)."""
+        return draw_start(lambda i=i: self._rng(i), self.banks, self.default_bank, options, self.params)
+
     def _rng(self, i: int) -> np.random.Generator:
         if self._rngs[i] is None:
             self._rngs[i] = seeding.np_random()[0]
@@ -175,8 +190,7 @@ class SliderChainVectorEnv(VectorEnv):
             if s is not None:
                 self._rngs[i] = seeding.np_random(s)[0]
             opt = options[j] if isinstance(options, list) else options
-            u, sc, bank, index = draw_start(lambda i=i: self._rng(i), self.banks, self.default_bank,
-                                            opt, self.params)
+            u, sc, bank, index = self._draw_row_start(i, opt)
             self._U[i] = u
             self._SC[i] = sc
             self._WF[i] = 0.0
@@ -297,7 +311,7 @@ class SliderChainVectorEnv(VectorEnv):
             numba.set_num_threads(use)
         try:
             with numba.parallel_chunksize(1):
-                run_batch(self._U, self._SC, targets, self._phys, self._WF, self._WI, self._WQ,
+                run_batch(self._U, self._SC, targets, self._PHYS, self._WF, self._WI, self._WQ,
                           *self._tables, self._REC, self._STATUS)
         finally:
             if use != threads:

@@ -202,9 +202,15 @@ def run_half_cycles(u, sc, targets, phys, wf, wi, wq, qtab, omtab, qoff, woff, r
 
 
 @njit(cache=True, parallel=True)
-def run_batch(U, SC, targets, phys, WF, WI, WQ, qtab, omtab, qoff, woff, REC, STATUS):
-    """One half-cycle for each of K independent chains (rows), in parallel over cores."""
+def run_batch(U, SC, targets, PHYS, WF, WI, WQ, qtab, omtab, qoff, woff, REC, STATUS):
+    """One half-cycle for each of K independent chains (rows), in parallel over cores.
+
+    ``PHYS`` [K, PH_SIZE]: each chain's own parameters (row e is ``phys`` of chain e, as
+    ``chain.kernel_params`` builds it), so the chains of one batch may differ in l0, alpha and
+    friction. They share N (the arrays' width) and the mode tables, which depend on N only; a
+    row with ``PH_QUASI`` set is solved by the quasi-static limit and ignores WQ and the tables.
+    """
     K = U.shape[0]
     for e in prange(K):
-        STATUS[e] = half_cycle(U[e], SC[e], targets[e], phys, WF[e], WI[e], WQ[e], qtab, omtab,
+        STATUS[e] = half_cycle(U[e], SC[e], targets[e], PHYS[e], WF[e], WI[e], WQ[e], qtab, omtab,
                                qoff, woff, REC[e])
