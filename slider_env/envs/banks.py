@@ -25,14 +25,28 @@ platform (numba/LLVM and libm), by::
     slider-chain make-banks --out slider_env/data/banks.npz --seed 0 --n-train 256 --n-eval 128
 
 Other physical parameters (N, l0, tan_alpha, mu_s, mu_d) get a bank generated with the same
-procedure on first use (``CACHED_SIZES`` = 64 train + 32 eval entries, seed 0, a few seconds to a
-few minutes depending on N) and cached on disk as ``banks-<hash>.npz`` under
-``$SLIDER_CHAIN_CACHE``, else ``$XDG_CACHE_HOME/slider-chain``, else ``~/.cache/slider-chain``
-(the hash covers the physical parameters, the sizes, the seed and ``BANK_VERSION``; the file is
-written atomically, so concurrent first uses only waste time). If the cache is not writable the
-bank is kept in memory only. The solver does not enter: a state at rest is solver-independent,
-banks are always generated with the exact solver (the env's own solver for N > 256, where the
-exact one is unavailable; the solver then enters the hash).
+procedure on first use (``CACHED_SIZES`` = 64 train + 32 eval entries, seed 0) and cached on disk
+as ``banks-<hash>.npz`` under ``$SLIDER_CHAIN_CACHE``, else ``$XDG_CACHE_HOME/slider-chain``, else
+``~/.cache/slider-chain`` (the hash covers the physical parameters, the sizes, the seed and
+``BANK_VERSION``; the file is written atomically, so concurrent first uses only waste time). If
+the cache is not writable the bank is kept in memory only. The solver does not enter: a state at
+rest is solver-independent, banks are always generated with the exact solver (the env's own
+solver for N > 256, where the exact one is unavailable; the solver then enters the hash).
+
+The generation on first use runs on the local process pool (``sweep.parallel``: one worker per
+CPU; ``$SLIDER_CHAIN_BANK_WORKERS`` sets the number, 1 runs in the calling process; the bank is
+the same bit for bit whatever the number) and always shows a progress bar on stderr with its
+rate and time left (refreshed every 30 s when stderr is not a terminal). Its cost grows like
+1 / (mu_s - mu_d) (the rearrangements per half-cycle) and steeply with N. Measured on this
+project's 2-core machine, one core per entry (2026-12-16, 3 entries each, N = 30, l0 = 1000,
+tan_alpha = 0.25): mu_s = 0.6 0.22 s per entry (~11 s for the 96 entries on 2 workers);
+mu_s = 0.5125 2.0 s (~1.6 minutes on 2 workers); mu_s = 0.501 (gap 0.001, the smallest
+accepted) 21-26 s per entry, i.e. ~38 minutes for the 96 entries on one core and ~19 minutes on
+two (issue 13 measured 32 minutes with no output, before the pool and the bar).
+
+A damaged cache file (truncated, a bad CRC, unreadable, arrays of the wrong shape, or made for
+other parameters) is detected when it is read (any error), reported with a ``BankCacheWarning``
+and regenerated in place.
 
 File format (``numpy.savez_compressed``): for each bank name B in ("train", "eval") the arrays
 ``B_u`` [M, N] float64, ``B_theta``, ``B_offset``, ``B_two_amp0`` [M] float64, ``B_entropy``
@@ -48,6 +62,7 @@ import math
 import os
 import sys
 import tempfile
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -76,7 +91,13 @@ BANK_IDS = {"train": 0, "eval": 1}
 BANK_NAMES = tuple(BANK_IDS)
 #: The physical parameters a bank depends on.
 PHYSICAL = ("n_sliders", "l0", "tan_alpha", "mu_s", "mu_d")
+#: Environment variable: processes of the pool that generates a bank on first use.
+WORKERS_ENV = "SLIDER_CHAIN_BANK_WORKERS"
 SHIPPED_PATH = Path(__file__).resolve().parent.parent / "data" / "banks.npz"
+
+
+class BankCacheWarning(UserWarning):
+    """A cached bank file was damaged (or stale) and is being regenerated."""
 MAKE_COMMAND = ("slider-chain make-banks --out slider_env/data/banks.npz --seed 0 "
                 "--n-train 256 --n-eval 128")
 
@@ -119,27 +140,40 @@ def generation_params(params: ChainParams) -> ChainParams:
                        **physical_dict(params))
 
 
-def two_amp0_range(params: ChainParams) -> tuple[float, float]:
+def two_amp0_range(params: ChainParams, base=None) -> tuple[float, float]:
+    """``base`` (default ``TWO_AMP0_RANGE``) scaled by 2A*(params) / 2A*(paper's parameters)."""
+    lo, hi = TWO_AMP0_RANGE if base is None else base
     ratio = params.two_amp_critical / ChainParams().two_amp_critical
-    return TWO_AMP0_RANGE[0] * ratio, TWO_AMP0_RANGE[1] * ratio
+    return lo * ratio, hi * ratio
 
 
-def make_entry(params: ChainParams, entropy) -> tuple[ChainState, float, int] | None:
+def procedure() -> dict:
+    """The generation procedure's constants as they are now (they travel with each item to the
+    pool's workers, so a worker runs exactly the caller's procedure)."""
+    return {"two_amp0_range": tuple(TWO_AMP0_RANGE), "warmup": WARMUP, "quiescent_run": QUIESCENT_RUN,
+            "max_extra_half_cycles": MAX_EXTRA_HALF_CYCLES}
+
+
+def make_entry(params: ChainParams, entropy, proc: dict | None = None) -> tuple[ChainState, float, int] | None:
     """One bank entry from its entropy (seed, bank_id, attempt): (state, 2A0, half-cycles run),
-    or None if the chain did not become quiescent within MAX_EXTRA_HALF_CYCLES."""
+    or None if the chain did not become quiescent within MAX_EXTRA_HALF_CYCLES.
+
+    ``proc``: the procedure's constants (``procedure()``, the default)."""
+    proc = procedure() if proc is None else proc
+    warmup = proc["warmup"]
     gp = generation_params(params)
     rng = np.random.default_rng([int(e) for e in entropy])
-    lo, hi = two_amp0_range(gp)
+    lo, hi = two_amp0_range(gp, proc["two_amp0_range"])
     two_amp0 = float(rng.uniform(lo, hi))
     chain = Chain(gp, state=None, seed=rng)  # initial_state(gp, seed=rng): same generator
     a0 = 0.5 * two_amp0
-    chain.run(fixed_amplitude_targets(two_amp0, WARMUP, 1.0), record_springs=False)
+    chain.run(fixed_amplitude_targets(two_amp0, warmup, 1.0), record_springs=False)
     run = 0
-    for extra in range(1, MAX_EXTRA_HALF_CYCLES + 1):
+    for extra in range(1, proc["max_extra_half_cycles"] + 1):
         rec = chain.half_cycle(-a0 if chain.theta > 0 else a0)
         run = run + 1 if abs(rec["jump"]) < REST_THRESHOLD else 0
-        if run >= QUIESCENT_RUN:
-            return chain.state, two_amp0, WARMUP + extra
+        if run >= proc["quiescent_run"]:
+            return chain.state, two_amp0, warmup + extra
     return None
 
 
@@ -149,9 +183,46 @@ def _check_count(name, n, minimum=1, maximum=1_000_000):
     return int(n)
 
 
+def _attempt(args):
+    """One generation attempt in a worker: (physical params dict, solver, dt, entropy) ->
+    (u, theta, offset, 2A0, half-cycles) or None (top-level, picklable: ``sweep.parallel``)."""
+    phys, solver, dt, entropy, proc = args
+    res = make_entry(ChainParams(solver=solver, dt=dt, **phys), entropy, proc)
+    if res is None:
+        return None
+    st, a, nh = res
+    return st.u, st.theta, st.offset, a, nh
+
+
+def bank_workers(workers=None):
+    """The pool size for generating banks: ``workers``, else ``$SLIDER_CHAIN_BANK_WORKERS``, else
+    None (one per CPU); ``ValueError`` for anything but an integer >= 1."""
+    if workers is None:
+        env = os.environ.get(WORKERS_ENV)
+        if not env:
+            return None
+        try:
+            workers = int(env)
+        except ValueError:
+            raise ValueError(f"${WORKERS_ENV} must be an integer >= 1, got {env!r}") from None
+        if workers < 1:
+            raise ValueError(f"${WORKERS_ENV} must be an integer >= 1, got {env!r}")
+        return workers
+    return _check_count("workers", workers, 1, 4096)
+
+
 def make_bank(params: ChainParams, name: str, n: int, seed: int = DEFAULT_SEED,
-              progress: bool | None = None) -> StartBank:
-    """Generate ``n`` entries of bank ``name`` ("train" or "eval") with master seed ``seed``."""
+              progress: bool | None = None, workers: int | None = 1, desc: str | None = None) -> StartBank:
+    """Generate ``n`` entries of bank ``name`` ("train" or "eval") with master seed ``seed``.
+
+    The attempts (seed, bank_id, 0), (seed, bank_id, 1), ... are run in order and the first
+    ``n`` that become quiescent are the entries. ``workers`` > 1 (or None: one per CPU) runs the
+    attempts on a local process pool (``sweep.parallel.parallel_imap``, in attempt order), which
+    gives the same bank bit for bit; ``workers=1`` (default) runs them in this process.
+    ``progress``: a bar over the entries (None: when stderr is a terminal).
+    """
+    from ..sweep.parallel import ParallelMapError, parallel_imap, progress_bar
+
     if name not in BANK_IDS:
         raise ValueError(f"bank must be one of {BANK_NAMES}, got {name!r}")
     n = _check_count("n", n)
@@ -164,40 +235,38 @@ def make_bank(params: ChainParams, name: str, n: int, seed: int = DEFAULT_SEED,
     amp = np.zeros(n)
     ent = np.zeros((n, 3), dtype=np.int64)
     hc = np.zeros(n, dtype=np.int64)
-    if progress is None:
-        progress = sys.stderr.isatty()
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=n, desc=f"bank {name}", unit="state", leave=False)
+    bar = progress_bar(n, progress, desc or f"bank {name}", "state")
     k = 0
-    attempt = 0
     max_attempts = 4 * n + 16
-    while k < n:
-        if attempt >= max_attempts:
-            raise ValueError(
-                f"could not make the {name!r} bank: only {k} of {n} attempts out of {attempt} became "
-                f"quiescent within {MAX_EXTRA_HALF_CYCLES} half-cycles at 2A0 in "
-                f"{two_amp0_range(gp)} (do these parameters jam? mu_s == mu_d has no jammed "
-                "range above 2A*)")
-        entropy = (seed, BANK_IDS[name], attempt)
-        attempt += 1
-        res = make_entry(gp, entropy)
-        if res is None:
-            continue
-        st, a, nh = res
-        u[k] = st.u
-        theta[k] = st.theta
-        offset[k] = st.offset
-        amp[k] = a
-        ent[k] = entropy
-        hc[k] = nh
-        k += 1
-        if bar:
+    phys = physical_dict(gp)
+    proc = procedure()
+    attempts = ((phys, gp.solver, gp.dt, (seed, BANK_IDS[name], a), proc) for a in range(max_attempts))
+    results = parallel_imap(_attempt, attempts, workers=workers, progress=False, window=None)
+    attempt = 0
+    try:
+        for res in results:
+            attempt += 1
+            if res is None:
+                continue
+            u[k], theta[k], offset[k], amp[k], hc[k] = res
+            ent[k] = (seed, BANK_IDS[name], attempt - 1)
+            k += 1
             bar.update(1)
-    if bar:
+            if k == n:
+                break
+    except ParallelMapError as e:
+        err = e.errors[0]
+        raise ValueError(f"could not make the {name!r} bank: attempt {err.item[-1]!r} failed: "
+                         f"{err.type}: {err.message}") from None
+    finally:
+        results.close()
         bar.close()
+    if k < n:
+        raise ValueError(
+            f"could not make the {name!r} bank: only {k} of {n} attempts out of {attempt} became "
+            f"quiescent within {MAX_EXTRA_HALF_CYCLES} half-cycles at 2A0 in "
+            f"{two_amp0_range(gp)} (do these parameters jam? mu_s == mu_d has no jammed "
+            "range above 2A*)")
     return _freeze(StartBank(name, u, theta, offset, amp, ent, hc))
 
 
@@ -208,10 +277,13 @@ def _freeze(bank: StartBank) -> StartBank:
 
 
 def make_banks(params: ChainParams | None = None, sizes: dict | None = None, seed: int = DEFAULT_SEED,
-               progress: bool | None = None) -> dict:
+               progress: bool | None = None, workers: int | None = 1, desc: str | None = None) -> dict:
+    """Both banks (``make_bank`` for "train" and "eval"; ``workers`` as there)."""
     params = params or ChainParams()
     sizes = dict(DEFAULT_SIZES if sizes is None else sizes)
-    return {name: make_bank(params, name, sizes[name], seed, progress) for name in BANK_NAMES}
+    return {name: make_bank(params, name, sizes[name], seed, progress, workers,
+                            None if desc is None else f"{desc} {name}")
+            for name in BANK_NAMES}
 
 
 def _meta(params: ChainParams, seed: int, sizes: dict) -> dict:
@@ -331,22 +403,41 @@ def get_banks(params: ChainParams, path=None) -> dict:
     if key in _MEMORY:
         return _MEMORY[key]
     fpath = cache_dir() / f"banks-{ck}.npz"
-    banks = None
-    if fpath.is_file():
-        try:
-            banks, phys, _ = load_banks(fpath)
-            if phys != physical_dict(params):
-                banks = None
-        except (ValueError, OSError, KeyError):
-            banks = None
+
+    def read(path):
+        banks, phys, _ = load_banks(path)
+        if phys != physical_dict(params):
+            raise ValueError(f"it was made for {phys}, not {physical_dict(params)}")
+        for name in BANK_NAMES:
+            if len(banks[name]) != sizes[name]:
+                raise ValueError(f"bank {name!r} has {len(banks[name])} entries, not {sizes[name]}")
+        return _check_banks(banks, params, str(path))
+
+    banks = read_cache_file(fpath, read)
     if banks is None:
-        banks = make_banks(params, sizes, DEFAULT_SEED)
+        banks = make_banks(params, sizes, DEFAULT_SEED, progress=True, workers=bank_workers(),
+                           desc=f"generating bank (cached in {fpath.name}):")
         try:
             save_banks(fpath, banks, params, DEFAULT_SEED)
         except OSError:
             pass  # read-only cache: keep the bank in memory only
     _MEMORY[key] = _check_banks(banks, params, str(fpath))
     return banks
+
+
+def read_cache_file(path: Path, read):
+    """``read(path)`` if the cache file exists and reads cleanly, else None: any error while
+    reading (a truncated file, a bad CRC, a missing array, a wrong shape, ``read``'s own checks)
+    marks it damaged, which is reported with a ``BankCacheWarning``; the caller regenerates it."""
+    path = Path(path)
+    if not path.is_file():
+        return None
+    try:
+        return read(path)
+    except Exception as e:  # noqa: BLE001 - any read error means a damaged file
+        warnings.warn(f"bank cache file {str(path)!r} is damaged or stale ({type(e).__name__}: {e}); "
+                      "regenerating it", BankCacheWarning, stacklevel=3)
+        return None
 
 
 def validate_start_state(state, params: ChainParams) -> ChainState:
