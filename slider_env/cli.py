@@ -109,7 +109,7 @@ def _register_optional():
     if _EXTRA_COMMANDS:
         return
     for mod in ("slider_env.reproduce.cli", "slider_env.sweep.cli", "slider_env.envs.cli",
-                "agents.cli", "slider_env.demo"):
+                "slider_env.envs.context_cli", "agents.cli", "slider_env.demo"):
         try:
             m = importlib.import_module(mod)
         except ModuleNotFoundError as e:
