@@ -35,32 +35,44 @@ from .envs.vector import SliderChainVectorEnv
 
 
 def _split_infos(info: dict, num_envs: int) -> list[dict]:
-    """Gymnasium's dict of arrays (with ``_key`` masks) -> one dict of Python values per sub-env."""
+    """Gymnasium's dict of arrays (with ``_key`` masks) -> one dict of Python values per sub-env
+    (a nested dict, e.g. the randomised envs' ``info["context"]``, is split the same way)."""
     out = [{} for _ in range(num_envs)]
     for k, arr in info.items():
         if k.startswith("_"):
             continue
         mask = info.get("_" + k)
-        values = arr.tolist()
+        values = _split_infos(arr, num_envs) if isinstance(arr, dict) else arr.tolist()
         for i in range(num_envs):
             if mask is None or mask[i]:
                 out[i][k] = values[i]
     return out
 
 
+def _vector_classes() -> tuple:
+    """The native vector envs the adapter drives (v0's and the randomised envs')."""
+    from .envs.random_vector import RandomChainVectorEnv
+
+    return (SliderChainVectorEnv, RandomChainVectorEnv)
+
+
 class SB3VecEnv(VecEnv):
     """SB3 ``VecEnv`` over ``SliderChainVectorEnv`` (see the module docstring).
 
     Args: ``num_envs``, ``task`` ("unjam" | "position"), ``max_episode_steps`` (default 200, as the
-    registration's ``TimeLimit``), ``render_mode`` ("rgb_array" | "ansi" | None) and every keyword
-    argument of ``SliderChainEnv``.
+    registration's ``TimeLimit``), ``render_mode`` ("rgb_array" | "ansi" | None), ``vector_class``
+    (``SliderChainVectorEnv``, default, or ``random_vector.RandomChainVectorEnv`` for the
+    randomised ids; ``from_id`` picks it from the registration) and every keyword argument of the
+    matching single env.
     """
 
     def __init__(self, num_envs: int = 1, task: str = "unjam", max_episode_steps: int = 200,
-                 render_mode: str | None = None, **env_kwargs):
-        self.venv = SliderChainVectorEnv(num_envs=num_envs, max_episode_steps=max_episode_steps,
-                                         autoreset_mode=AutoresetMode.DISABLED, render_mode=render_mode,
-                                         task=task, **env_kwargs)
+                 render_mode: str | None = None, vector_class=SliderChainVectorEnv, **env_kwargs):
+        if vector_class not in _vector_classes():
+            raise ValueError(f"vector_class must be one of {_vector_classes()}, got {vector_class!r}")
+        self.venv = vector_class(num_envs=num_envs, max_episode_steps=max_episode_steps,
+                                 autoreset_mode=AutoresetMode.DISABLED, render_mode=render_mode,
+                                 task=task, **env_kwargs)
         super().__init__(self.venv.num_envs, self.venv.single_observation_space,
                          self.venv.single_action_space)
         self._actions = None
@@ -74,9 +86,11 @@ class SB3VecEnv(VecEnv):
 
         register_envs()
         spec = gym.spec(env_id)
-        if spec.vector_entry_point != "slider_env.envs.vector:SliderChainVectorEnv":
+        classes = {f"{c.__module__}:{c.__name__}": c for c in _vector_classes()}
+        if spec.vector_entry_point not in classes:
             raise ValueError(f"{env_id!r} is not a slider-chain environment")
         kw = dict(spec.kwargs)
+        kw["vector_class"] = classes[spec.vector_entry_point]
         kw.update(kwargs)
         kw.setdefault("max_episode_steps", spec.max_episode_steps or 200)
         return cls(num_envs=num_envs, **kw)

@@ -5,7 +5,11 @@
   from banks (``banks``), rendering (``render``).
 * ``SliderChainVectorEnv`` (``vector``): the native batched vector env (one compiled call per
   step for all chains, NEXT_STEP autoreset).
-* ``register_envs`` (``registration``): ``SliderChain-v0`` and ``SliderChainPosition-v0``.
+* ``RandomChainEnv`` (``random_chain``), ``RandomChainVectorEnv`` (``random_vector``): the
+  randomised chains (physical parameters per episode, hidden), with ``context`` (ranges,
+  ``ContextSpace``) and ``context_banks`` (banks of (context, jammed state) pairs).
+* ``register_envs`` (``registration``): ``SliderChain-v0``, ``SliderChainPosition-v0``,
+  ``SliderChainRandom-v0`` and ``SliderChainRandomPosition-v0``.
 * The SB3 adapter is ``slider_env.sb3.SB3VecEnv``.
 
 The names are imported lazily, so ``import slider_env`` (which registers the ids) does not load
@@ -18,6 +22,8 @@ _LAZY = {
     "SliderChainEnv": "slider_chain", "SliderChainVectorEnv": "vector", "HEAT_UNIT": "tasks",
     "UnjamTask": "tasks", "PositionTask": "tasks", "make_task": "tasks",
     "ObservationBuilder": "observations", "tension_bounds": "observations",
+    "RandomChainEnv": "random_chain", "RandomChainVectorEnv": "random_vector",
+    "ContextSpace": "context", "Context": "context",
 }
 
 __all__ = ["register_envs", *_LAZY]
