@@ -170,7 +170,7 @@ class ContextSpace:
     extrap_margin: float = DEFAULT_EXTRAP_MARGIN
 
     def __post_init__(self):
-        ChainParams(n_sliders=self.n_sliders)  # validates N
+        ChainParams(n_sliders=self.n_sliders, solver="plain")  # validates N (the env checks it against its solver)
         object.__setattr__(self, "n_sliders", int(self.n_sliders))
         try:
             m = float(self.extrap_margin)

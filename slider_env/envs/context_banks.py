@@ -12,9 +12,11 @@ bit for bit on the same platform (numba/LLVM and libm):
    ("extrap"), with set_id 10, 11, 12 for "train", "eval", "extrap" (distinct from the v0
    banks' 0 and 1, so no entropy is shared) and ``CONTEXT_STREAM`` = 2**32 - 1;
 2. the state: ``banks.make_entry(context params, (seed, set_id, index, attempt))`` for attempt
-   = 0, 1, ... until one becomes quiescent (at most ``MAX_ATTEMPTS`` = 8; the context is kept,
-   so a hard context is not dropped and the contexts stay uniform; a context that fails 8 times
-   stops the generation with an error naming it).
+   = 0, 1, ... until one becomes quiescent (at most ``MAX_ATTEMPTS`` = 16; the context is kept,
+   so a hard context is not dropped and the contexts stay uniform; a context that fails 16
+   times stops the generation with an error naming it). With the default ranges every one of
+   the 60 entries measured succeeded at its first attempt; 16 matters for mu_s = mu_d ranges,
+   where the ~30 % of the 2A0 draws above 2A* never jam.
 
 ``regenerate_entry(space, bank, i)`` redoes both steps for entry i of a bank.
 
@@ -78,7 +80,7 @@ PIN_ID = 13
 #: Last entropy word of the context draw (never an attempt number).
 CONTEXT_STREAM = 2**32 - 1
 #: Attempts per entry before its context is declared non-jamming.
-MAX_ATTEMPTS = 8
+MAX_ATTEMPTS = 16
 DEFAULT_SEED = 0
 DEFAULT_SIZES = {"train": 4096, "eval": 512, "extrap": 512}
 #: Sizes of the banks generated on first use (other ranges, other N, or no shipped file yet).
