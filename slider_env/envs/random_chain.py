@@ -350,6 +350,26 @@ class RandomChainEnv(SliderChainEnv):
     as a nested dict of arrays, as ``SyncVectorEnv`` builds it) equal ``SyncVectorEnv`` over
     this env bit for bit. ``slider_env.sb3.SB3VecEnv.from_id`` wraps it for stable-baselines3.
 
+    ## Decisions, and why
+
+    * Context = (tan_alpha, l0, mu_s, mu_d), N fixed: N sets the observation's size and the
+      solver's tables. Ranges and mu_d = 0.5 fixed: see ``context`` (issue 12's measured ranges;
+      a mu_d range would mostly repeat the tan_alpha one).
+    * Hidden by default: the point of the task is to read or probe the chain; ``context_obs``
+      gives the oracle view with the same layout plus five features.
+    * Fixed tension bounds over the envelope rather than per context (no leak through the
+      normalisation); features normalised by the *training* ranges, so extrapolation contexts
+      show as features beyond +-1, as extrapolation should.
+    * The extrapolation set lives in an envelope that the env also accepts for pinned contexts
+      and over which every bound is proved, so its episodes stay inside the Box.
+    * Banks of (context, state) pairs with per-entry entropy (any entry regenerates alone; the
+      generation is embarrassingly parallel, on ``sweep.parallel``), the context kept across
+      attempts (contexts stay uniform); set ids 10-12 so no entropy is shared with v0's banks.
+    * Pinned contexts: an exact bank context reuses its entry (evaluations that pin the eval
+      bank's contexts see the bank's states); otherwise a state made on the fly, seeded by the
+      context's bits and ``state_seed`` (reproducible without a bank), cached.
+    * two_amp_max 0.03 (see Action Space). v0's ids, banks and numbers are untouched.
+
     ## Version History
 
     * v0 (2026-12): contexts (tan_alpha, l0, mu_s, mu_d) from ranges, banks of (context, jammed
