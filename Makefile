@@ -5,7 +5,7 @@ PIP    := $(PY) -m pip
 STAMP  := $(VENV)/.installed
 OUT    ?= demo_out
 
-.PHONY: setup demo test test-slow bench reproduce-full reproduce-report agents-train agents-evaluate clean-cache clean
+.PHONY: setup demo test test-slow bench profile reproduce-full reproduce-report agents-train agents-evaluate clean-cache clean
 
 setup: $(STAMP)
 
@@ -33,6 +33,10 @@ test-slow: setup
 
 bench: setup
 	$(PY) benchmarks/run.py
+
+# Where the exact solver's time goes, per event and per cluster size (also the last part of bench).
+profile: setup
+	$(PY) benchmarks/profile_solver.py
 
 # The paper's lengths (~8 core-hours); resumable: rerun to continue after a stop or a kill.
 reproduce-full: setup

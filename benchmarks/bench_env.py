@@ -151,6 +151,52 @@ def run_sb3(venv, acts, seed):
     return time.perf_counter() - t0, acts.shape[0] * acts.shape[1]
 
 
+#: (label, env id, how 2A is chosen) for the table at the amplitudes the agents use
+AGENT_ROWS = (
+    ("SliderChain-v0, 2A = 0.0107 (best fixed amplitude, unjam)", "SliderChain-v0", 0.0107),
+    ("SliderChain-v0, 2A = 0.0126 (single-swing position amplitude)", "SliderChain-v0", 0.0126),
+    ("SliderChainRandom-v0, 2A = 1.44 x 2A* of the episode's context", "SliderChainRandom-v0", None),
+)
+
+
+def agent_amplitude_rates(seconds):
+    """Env steps per second of the single env (and the native vector env, num_envs = 8) at the
+    amplitudes the agents use: episodes end after one or two swings, so resets weigh in."""
+    import gymnasium as gym
+
+    out = []
+    for label, env_id, two in AGENT_ROWS:
+        row = [label]
+        for k in (1, 8):
+            env = gym.make(env_id) if k == 1 else gym.make_vec(env_id, num_envs=k)
+            _obs, info = env.reset(seed=0)
+            un = env.unwrapped
+
+            def actions(info):
+                if two is not None:
+                    amps = np.full(k, two)
+                else:
+                    ctx = info["context"]["two_amp_critical"]
+                    amps = 1.44 * np.atleast_1d(np.asarray(ctx, dtype=float))
+                a = np.clip(2.0 * amps / un.two_amp_max - 1.0, -1.0, 1.0).astype(np.float32)
+                return a.reshape(k, 1) if k > 1 else a.reshape(1)
+
+            n = 0
+            t0 = time.perf_counter()
+            while time.perf_counter() - t0 < seconds:
+                _obs, _r, term, trunc, info = env.step(actions(info))
+                if k == 1:
+                    n += 1
+                    if term or trunc:
+                        _obs, info = env.reset()
+                else:
+                    n += k
+            row.append(n / (time.perf_counter() - t0))
+            env.close()
+        out.append(row)
+    return out
+
+
 def steps_for(seconds, k, rate_guess=130.0):
     return max(4, int(seconds * rate_guess * (1.6 if k > 1 else 1.0) / k))
 
@@ -257,6 +303,11 @@ def main(argv=None):
     print(f"compile/load in this process: single-env kernels {compile_single:.1f} s, run_batch "
           f"{compile_batch:.1f} s" + ("" if cold is None else
                                        f"; cold (empty cache): {cold[0]:.1f} s + {cold[1]:.1f} s"))
+    agents = agent_amplitude_rates(secs)
+    print("\n| env steps/s at the agents' amplitudes | single env | native vector env, num_envs=8 |")
+    print("|---|---:|---:|")
+    for label, r1, r8 in agents:
+        print(f"| {label} | {r1:,.0f} | {r8:,.0f} |")
     print(f"numba.config.DISABLE_JIT = {numba.config.DISABLE_JIT}; {os.cpu_count()} CPUs; load average "
           f"{load0[0]:.2f} at the start, {os.getloadavg()[0]:.2f} at the end (other processes "
           "share the cores: rates are only comparable within one run)")
@@ -266,7 +317,8 @@ def main(argv=None):
                        "rounds": {f"{m}@{k}": v for (m, k), v in results.items()},
                        "light": light, "overhead": ov, "overhead_light": ovl, "overhead_cpu": cr,
                        "compile_in_process": [compile_single, compile_batch], "compile_cold": cold,
-                       "threads": numba.get_num_threads(), "loadavg": [load0[0], os.getloadavg()[0]]},
+                       "threads": numba.get_num_threads(), "loadavg": [load0[0], os.getloadavg()[0]],
+                       "agent_amplitudes": agents},
                       f, indent=1)
     return 0
 

@@ -78,6 +78,7 @@ def main(argv=None):
     assert_jit_active()
     rounds = a.rounds or (1 if a.quick else 3)
     secs = 2.0 if a.quick else 6.0
+    plain_secs = 6.0 if a.quick else 30.0  # the plain Verlet at N = 60, 120: a few half-cycles/s
     cold, warm = compile_seconds()
 
     configs = []
@@ -129,24 +130,47 @@ def main(argv=None):
     print(f"\n1e6 half-cycles at 2A = 0.0074 with the exact solver on one core: "
           f"{1e6 / ex['half_cycles_per_s'] / 60:.1f} minutes")
 
-    # growth with N at N l0 = 30000 (fig. 10b/11b), the same distances above 2A*
-    print("\n| N | l0 | 2A/2A* | 2A | exact half-cycles/s | events/hc | mean m^2 per build |")
-    print("|---|---|---|---|---|---|---|")
+    # growth with N at N l0 = 30000 (fig. 10b/11b), the same distances above 2A*; near threshold
+    # the plain Verlet (dt = 1e-3) is measured beside the exact solver, from the same state
+    print("\n| N | l0 | 2A/2A* | 2A | exact half-cycles/s | plain (dt=1e-3) half-cycles/s | x plain | events/hc | mean m^2 per build |")
+    print("|---|---|---|---|---|---|---|---|---|")
     scaling = []
     for n in (30, 60, 120):
         p = ChainParams(n_sliders=n, l0=30000.0 / n)
         for ratio in (0.0074 / base.two_amp_critical, 0.013 / base.two_amp_critical):
             two = ratio * p.two_amp_critical
             st = simulate(p, two, 0, warmup=100, seed=1).final_state
-            hcs, mean, done = measure(p, st, two, secs, 10**6)
+            near = ratio < 1.5
+            ex, pl = [], []
+            for r in range(rounds):
+                hcs, mean, done = measure(p, st, two, secs, 10**6)
+                ex.append(hcs)
+                if near and n > 30:  # N = 30 is in the table above
+                    pl.append(measure(p.replace(solver="plain"), st, two, plain_secs, 10**6)[0])
+            hcs = float(np.median(ex))
+            ph = float(np.median(pl)) if pl else None
             scaling.append({"N": n, "l0": p.l0, "two_amp": two, "half_cycles_per_s": hcs,
-                            "events": mean[L.R_NEVENT]})
-            print(f"| {n} | {p.l0:g} | {ratio:.3f} | {two:.4g} | {hcs:.1f} | {mean[L.R_NEVENT]:.0f} | "
-                  f"{mean[L.R_NBUILDW] / max(mean[L.R_NBUILD], 1e-300):.1f} |")
+                            "plain_half_cycles_per_s": ph, "events": mean[L.R_NEVENT]})
+            pcell = "-" if ph is None else f"{ph:.2f}"
+            xcell = "-" if ph is None else f"{hcs / ph:.1f}"
+            print(f"| {n} | {p.l0:g} | {ratio:.3f} | {two:.4g} | {hcs:.1f} | {pcell} | {xcell} | "
+                  f"{mean[L.R_NEVENT]:.0f} | {mean[L.R_NBUILDW] / max(mean[L.R_NBUILD], 1e-300):.1f} |")
+
+    # where the exact solver's time goes (benchmarks/profile_solver.py)
+    from profile_solver import CASES, print_profile, profile_case, tick_rate
+
+    print("\n### Profile of the exact solver (per event)")
+    hz = tick_rate()
+    profiles = {}
+    for label, n_sl, l0, two, warm, n, nq in CASES:
+        p = ChainParams(n_sliders=n_sl, l0=l0)
+        st = simulate(p, two, 0, warmup=warm, seed=1).final_state
+        profiles[label] = profile_case(p, st, two, nq if a.quick else n, hz)
+        print_profile(label, profiles[label])
     if a.json:
         with open(a.json, "w") as f:
             json.dump({"compile_cold_s": cold, "compile_warm_s": warm, "rows": rows,
-                       "scaling": scaling}, f, indent=1)
+                       "scaling": scaling, "profiles": profiles}, f, indent=1)
 
 
 if __name__ == "__main__":

@@ -8,6 +8,7 @@ import slider_env.cli as cli
 from slider_env.envs import SliderChainEnv
 from slider_env.envs import banks as B
 from slider_env.params import ChainParams
+from slider_env.physics import layout as L
 
 @pytest.fixture
 def main(monkeypatch):
@@ -48,14 +49,41 @@ def test_shipped_banks_content(shipped):
     assert len({bank.u[i].tobytes() for bank in banks.values() for i in range(len(bank))}) == 384
 
 
-def test_entries_regenerate_bit_for_bit(shipped):
-    banks, _, _ = shipped
+def test_shipped_file_is_solver_version_1(shipped):
+    """banks.npz predates solver versions (no "solver_version" in its meta): version 1."""
+    _, _, meta = shipped
+    assert B.file_solver_version(meta) == 1 < L.EXACT_SOLVER_VERSION
+
+
+def test_entries_regenerate_with_the_same_draws_and_jam(shipped):
+    """With the current solver an entry's entropy gives the same 2A0 (drawn before any dynamics)
+    and again a jammed state: at rest, theta = +-A0, and quiescent at 2A0 (the procedure's own
+    criterion); the state itself differs from version 1's (last bits amplified by the warm-up)."""
+    banks, _, meta = shipped
     p = ChainParams()
     for name, i in (("train", 0), ("eval", 5)):
         b = banks[name]
         st, a, nh = B.make_entry(p, b.entropy[i])
-        assert a == b.two_amp0[i] and nh == b.half_cycles[i]
-        assert np.array_equal(st.u, b.u[i]) and st.theta == b.theta[i] and st.offset == b.offset[i]
+        assert a == b.two_amp0[i]
+        assert abs(st.theta) == a / 2 and nh >= B.WARMUP + B.QUIESCENT_RUN
+        validate_state(st, p)
+        if B.file_solver_version(meta) == L.EXACT_SOLVER_VERSION:
+            assert np.array_equal(st.u, b.u[i]) and nh == b.half_cycles[i]
+
+
+def test_a_bank_regenerates_bit_for_bit_with_its_solver_version(tmp_path):
+    """A bank made now records the current version and each entry regenerates bit for bit."""
+    p = ChainParams()
+    banks = B.make_banks(p, {"train": 2, "eval": 1}, seed=7, progress=False)
+    out = tmp_path / "b.npz"
+    B.save_banks(out, banks, p, 7)
+    loaded, _, meta = B.load_banks(out)
+    assert B.file_solver_version(meta) == L.EXACT_SOLVER_VERSION
+    for name in B.BANK_NAMES:
+        b = loaded[name]
+        for i in range(len(b)):
+            st, a, nh = B.make_entry(p, b.entropy[i])
+            assert np.array_equal(st.u, b.u[i]) and st.theta == b.theta[i] and nh == b.half_cycles[i]
 
 
 def test_entries_are_jammed(shipped):
@@ -113,10 +141,30 @@ def test_non_jamming_parameters_raise(tmp_path, monkeypatch):
 
 
 @pytest.mark.slow
-def test_whole_shipped_file_regenerates_bit_for_bit(shipped):
-    """`slider-chain make-banks --seed 0 --n-train 256 --n-eval 128` (~3-4 minutes on one core)."""
+def test_regenerated_v0_banks_have_the_shipped_statistics(shipped):
+    """`slider-chain make-banks --seed 0 --n-train 256 --n-eval 128` with the current solver
+    (~2 minutes on 2 cores): the same entropies and 2A0 draws bit for bit, and jammed states of
+    the same statistics as the shipped (version 1) ones. Two-sample KS tests (384 states each) on
+    the half-cycles the procedure needed and on the states' largest |tension| / mean tension,
+    at the 1e-3 level (a different procedure, e.g. a wrong friction threshold, shifts the
+    tension distribution far beyond it); and the mean tension profile within 5 standard errors
+    on every spring."""
+    from scipy.stats import ks_2samp
+
     banks, _, _ = shipped
-    fresh = B.make_banks(ChainParams(), B.DEFAULT_SIZES, B.DEFAULT_SEED, progress=False)
+    fresh = B.make_banks(ChainParams(), B.DEFAULT_SIZES, B.DEFAULT_SEED, progress=False, workers=None)
+    old_t, new_t, old_h, new_h = [], [], [], []
     for name in B.BANK_NAMES:
-        for key, arr in banks[name].arrays().items():
-            assert np.array_equal(arr, fresh[name].arrays()[key]), key
+        b, f = banks[name], fresh[name]
+        assert np.array_equal(b.entropy, f.entropy) and np.array_equal(b.two_amp0, f.two_amp0)
+        assert np.array_equal(np.abs(f.theta), f.two_amp0 / 2)
+        old_t.append(np.diff(b.u, axis=1) - 1000.0 * b.theta[:, None])
+        new_t.append(np.diff(f.u, axis=1) - 1000.0 * f.theta[:, None])
+        old_h.append(b.half_cycles)
+        new_h.append(f.half_cycles)
+    ot, nt = np.concatenate(old_t), np.concatenate(new_t)
+    assert ks_2samp(np.concatenate(old_h), np.concatenate(new_h)).pvalue > 1e-3
+    assert ks_2samp(np.abs(ot).max(axis=1), np.abs(nt).max(axis=1)).pvalue > 1e-3
+    assert ks_2samp(ot.mean(axis=1), nt.mean(axis=1)).pvalue > 1e-3
+    se = np.sqrt(ot.var(axis=0, ddof=1) / len(ot) + nt.var(axis=0, ddof=1) / len(nt))
+    assert np.all(np.abs(ot.mean(axis=0) - nt.mean(axis=0)) < 5.0 * se)

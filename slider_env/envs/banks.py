@@ -19,10 +19,18 @@ for ``QUIESCENT_RUN`` = 10 consecutive half-cycles; theta is left where that cyc
    (``make_entry(params, entropy)``).
 
 The shipped file ``slider_env/data/banks.npz`` (256 train + 128 eval entries, the paper's
-physical parameters, ~0.1 MB) is regenerated, array for array and bit for bit on the same
-platform (numba/LLVM and libm), by::
+physical parameters, ~0.1 MB) was made, and is regenerated array for array and bit for bit on the
+same platform (numba/LLVM and libm) by the exact solver of version 1 (commit a05a565), by::
 
     slider-chain make-banks --out slider_env/data/banks.npz --seed 0 --n-train 256 --n-eval 128
+
+Bit-for-bit regeneration holds within one solver version (``layout.EXACT_SOLVER_VERSION``,
+recorded in a file's meta as "solver_version"; files without it were made by version 1). With
+another version the same command draws the same 2A0 and initial states (they come from the
+entropy alone) but the 400 warm-up half-cycles amplify the last-bit differences of the event
+times into different jammed states, of the same statistics (``tests/test_banks.py``). The v0
+environments keep the shipped file; the cache key includes the version, so cached banks for other
+physics are made again with the current solver.
 
 Other physical parameters (N, l0, tan_alpha, mu_s, mu_d) get a bank generated with the same
 procedure on first use (``CACHED_SIZES`` = 64 train + 32 eval entries, seed 0) and cached on disk
@@ -70,6 +78,7 @@ import numpy as np
 
 from ..chain import Chain, ChainState, fixed_amplitude_targets, initial_state, validate_state
 from ..params import N_MAX_EXACT, ChainParams
+from ..physics.layout import EXACT_SOLVER_VERSION
 from ..records import REST_THRESHOLD
 
 #: Version of the generation procedure (enters the cache hash).
@@ -286,12 +295,25 @@ def make_banks(params: ChainParams | None = None, sizes: dict | None = None, see
             for name in BANK_NAMES}
 
 
+def solver_version(params: ChainParams) -> int:
+    """Version of the arithmetic a bank is generated with (``layout.EXACT_SOLVER_VERSION`` for
+    the exact solver; the Verlet solvers have not changed: 1). A bank regenerates bit for bit
+    only with the version that made it (recorded as meta["solver_version"]; files without it,
+    like the shipped v0 banks, were made by version 1)."""
+    return EXACT_SOLVER_VERSION if params.solver == "exact" else 1
+
+
+def file_solver_version(meta: dict) -> int:
+    """The solver version recorded in a bank file's meta (1 if none: made before versions)."""
+    return int(meta.get("solver_version", 1))
+
+
 def _meta(params: ChainParams, seed: int, sizes: dict) -> dict:
     gp = generation_params(params)
     return {"version": BANK_VERSION, "seed": int(seed), "sizes": {k: int(v) for k, v in sizes.items()},
             "warmup": WARMUP, "quiescent_run": QUIESCENT_RUN, "rest_threshold": REST_THRESHOLD,
             "max_extra_half_cycles": MAX_EXTRA_HALF_CYCLES, "two_amp0_range": list(two_amp0_range(gp)),
-            "solver": gp.solver, "command": MAKE_COMMAND}
+            "solver": gp.solver, "solver_version": solver_version(gp), "command": MAKE_COMMAND}
 
 
 def save_banks(path, banks: dict, params: ChainParams, seed: int) -> None:
@@ -352,6 +374,8 @@ def cache_key(params: ChainParams, sizes: dict, seed: int) -> str:
            "version": BANK_VERSION, "warmup": WARMUP, "quiescent_run": QUIESCENT_RUN}
     if gp.solver != "exact":
         key["dt"] = gp.dt
+    else:
+        key["solver_version"] = EXACT_SOLVER_VERSION
     return hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
 
 

@@ -68,6 +68,7 @@ from pathlib import Path
 import numpy as np
 
 from ..chain import ChainState
+from ..physics.layout import EXACT_SOLVER_VERSION
 from . import banks as B
 from .context import Context, ContextSpace
 
@@ -238,7 +239,8 @@ def _meta(space: ContextSpace, seed: int, sizes: dict) -> dict:
     return {"version": CONTEXT_BANK_VERSION, "seed": int(seed), "sizes": sizes,
             "procedure": {k: (list(v) if isinstance(v, tuple) else v) for k, v in B.procedure().items()},
             "max_attempts": MAX_ATTEMPTS, "set_ids": SET_IDS, "context_stream": CONTEXT_STREAM,
-            "bank_version": B.BANK_VERSION, "command": MAKE_COMMAND}
+            "bank_version": B.BANK_VERSION, "solver_version": EXACT_SOLVER_VERSION,
+            "command": MAKE_COMMAND}
 
 
 def save_context_banks(path, banks: dict, space: ContextSpace, seed: int) -> None:
@@ -306,8 +308,8 @@ def load_context_banks(path) -> tuple[dict, ContextSpace, dict]:
 
 def cache_key(space: ContextSpace, sizes: dict, seed: int) -> str:
     key = {"space": space.to_dict(), "sizes": sizes, "seed": seed, "version": CONTEXT_BANK_VERSION,
-           "bank_version": B.BANK_VERSION, "max_attempts": MAX_ATTEMPTS,
-           "procedure": {k: (list(v) if isinstance(v, tuple) else v) for k, v in B.procedure().items()}}
+           "bank_version": B.BANK_VERSION, "solver_version": EXACT_SOLVER_VERSION,
+           "max_attempts": MAX_ATTEMPTS, "procedure": {k: (list(v) if isinstance(v, tuple) else v) for k, v in B.procedure().items()}}
     return hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
 
 
@@ -396,6 +398,7 @@ def pinned_state(space: ContextSpace, ctx: Context, state_seed: int = 0) -> tupl
         return val
     h = hashlib.sha256(json.dumps({"n": space.n_sliders, "prefix": prefix, "proc": key[2],
                                    "version": CONTEXT_BANK_VERSION, "bank_version": B.BANK_VERSION,
+                                   "solver_version": EXACT_SOLVER_VERSION,
                                    "max_attempts": MAX_ATTEMPTS}, sort_keys=True).encode()).hexdigest()[:20]
     fpath = B.cache_dir() / f"context-state-{h}.npz"
 

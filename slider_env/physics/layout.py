@@ -17,6 +17,12 @@ PH_QUASI = 7      # 1.0 if mu_s == mu_d (exact quasi-static limit)
 PH_SOLVER = 8     # SOLVER_* below
 PH_SIZE = 9
 
+#: Version of the exact solver's arithmetic. Within a version a seed gives the same trajectory
+#: bit for bit; a new version changes only the last bits of its event times and positions (which
+#: the chaotic dynamics then amplifies, ~30x per half-cycle), never the physics. 1: slider-chain up
+#: to commit a05a565 (2026-12-13, the shipped v0 banks); 2: since 2026-12-16 (README, "Solver
+#: versions").
+EXACT_SOLVER_VERSION = 2
 SOLVER_EXACT = 0
 SOLVER_VERLET = 1
 SOLVER_PLAIN = 2
