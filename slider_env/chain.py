@@ -117,25 +117,83 @@ def mode_tables(params: ChainParams) -> tuple:
     return _TABLES[n]
 
 
+#: Largest |offset| + max |u_n| a state may have: positions x_n = n l0 + u_n + offset and the
+#: centre of mass x_g are then resolved to ulp(2^33) = 2^-20 < 1e-6, so creep, displacements and
+#: jumps computed from x_g are good to ~1e-6 (beyond, at 1e17, a displacement of 8.24 reads as
+#: 16). The simulator's own runs stay far below it (1e6 half-cycles creep by < 1e8).
+POSITION_MAX = 2.0 ** 33
+
+_EPS = float(np.finfo(np.float64).eps)
+
+
+def rest_force_tolerance(u, params: ChainParams) -> float:
+    """How far above mu_s cos(alpha) a state the simulator left at rest can have |F_n| (rounding).
+
+    A slider comes to rest with |F_n| <= mu_s cos(alpha) in exact arithmetic; in floating point
+    its force is what rounding left of F_n = sin a + (u_{n+1} - u_n) - (u_n - u_{n-1}) (and
+    sin a +- (u_1 - u_0 - l0 theta) at the ends). The dynamic solvers stop a slider only when
+    this very expression, evaluated by ``forces.net_force``, is at most the threshold; the
+    quasi-static solver (mu_s = mu_d) instead keeps sliding sliders *exactly* at threshold while
+    moving them, so their final force carries the rounding of those moves. Per half-cycle a
+    slider's displacement is updated at most N + 1 times (once per join), each update rounding by
+    <= eps/2 W (W bounds |u_n| along the way) plus eps times its increment (<= 2 l0 N: a block
+    slider moves by at most l0 N per unit of theta and |delta theta| < 2); theta's rounding moves
+    the end forces by <= eps/2 l0 per update; F_n weighs three displacements by 1, 2, 1; the
+    final evaluation adds <= 3 eps (W + l0). All of that is below
+
+        tol = 4 (N + 2) eps (W + 3 l0 N),   W = max|u_n| + 4 (max u - min u) + 1024 + 2 l0 N,
+
+    where W also covers the displacements of earlier half-cycles (the kernels keep |mean u| below
+    max(1024, 4 spread) by exact recentring) and eps = 2^-52. For the paper's chain (N = 30,
+    l0 = 1000) tol ~ 4e-9, i.e. 7e-9 of mu_s cos(alpha); the largest excesses measured over
+    thousands of quasi-static states are 1e-3 (N = 30) to 0.1 (N = 256, l0 = 100) of tol
+    (``tests/test_integrity.py`` checks both sides). The plain
+    "few ulps of the largest term" bound is not enough: measured excesses reach 600-5000 ulps of
+    max|u_n| at mu_s = mu_d (N = 30-256).
+    """
+    u = np.asarray(u, dtype=np.float64)
+    N, l0 = params.n_sliders, params.l0
+    spread = float(u.max() - u.min()) if u.size else 0.0
+    W = float(np.max(np.abs(u))) + 4.0 * spread + 1024.0 + 2.0 * l0 * N
+    return 4.0 * (N + 2) * _EPS * (W + 3.0 * l0 * N)
+
+
 def validate_state(state: ChainState, params: ChainParams, name: str = "state") -> ChainState:
-    """Check shape, finiteness and that every slider is at rest (|F_n| <= mu_s cos a)."""
+    """Check shape, finiteness, |offset| + max|u_n| <= ``POSITION_MAX`` and that every slider is
+    at rest: max_n |F_n| <= mu_s cos(alpha) + ``rest_force_tolerance`` (the rounding bound of
+    states the simulator produces; anything further above the threshold is refused)."""
     if not isinstance(state, ChainState):
         raise ValueError(f"{name} must be a ChainState, got {type(state).__name__}")
     u = np.asarray(state.u)
+    if u.dtype == object or not (np.issubdtype(u.dtype, np.floating) or np.issubdtype(u.dtype, np.integer)):
+        raise ValueError(f"{name}.u must be an array of real numbers, got dtype {u.dtype}")
     if u.shape != (params.n_sliders,):
         raise ValueError(f"{name}.u must have shape ({params.n_sliders},), got {u.shape}")
-    if not np.all(np.isfinite(u)) or not math.isfinite(state.theta) or not math.isfinite(state.offset):
+    u = u.astype(np.float64)
+    try:
+        theta, offset = float(state.theta), float(state.offset)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}.theta and {name}.offset must be real numbers") from None
+    if not np.all(np.isfinite(u)) or not math.isfinite(theta) or not math.isfinite(offset):
         raise ValueError(f"{name} must hold finite values only")
-    if not (-1.0 < state.theta < 1.0):
-        raise ValueError(f"{name}.theta must satisfy -1 < theta < 1, got {state.theta!r}")
-    fmax = max_abs_rest_force(np.ascontiguousarray(u, dtype=np.float64), params.sin_alpha,
-                              params.l0 * state.theta)
-    if fmax > params.static_threshold * (1.0 + 1e-12) + 1e-12:
+    if not (-1.0 < theta < 1.0):
+        raise ValueError(f"{name}.theta must satisfy -1 < theta < 1, got {theta!r}")
+    reach = abs(offset) + float(np.max(np.abs(u)))
+    if reach > POSITION_MAX:
         raise ValueError(
-            f"{name} is not at rest: max |F_n| = {fmax:.6g} exceeds mu_s cos(alpha) = "
-            f"{params.static_threshold:.6g}"
+            f"{name} is too far from the origin: |offset| + max|u_n| = {reach:.6g} exceeds "
+            f"2^33 = {POSITION_MAX:.6g}, beyond which positions and displacements lose precision "
+            "(resolution > 1e-6); shift the state (e.g. offset = 0: the dynamics does not depend "
+            "on it)")
+    fmax = max_abs_rest_force(np.ascontiguousarray(u), params.sin_alpha, params.l0 * theta)
+    tol = rest_force_tolerance(u, params)
+    if not fmax <= params.static_threshold + tol:
+        raise ValueError(
+            f"{name} is not at rest: max |F_n| = {fmax:.12g} exceeds mu_s cos(alpha) = "
+            f"{params.static_threshold:.12g} by {fmax - params.static_threshold:.3g} (more than "
+            f"the rounding tolerance {tol:.3g})"
         )
-    return ChainState(np.array(u, dtype=np.float64), float(state.theta), float(state.offset))
+    return ChainState(np.array(u, dtype=np.float64), theta, offset)
 
 
 class Chain:
@@ -158,6 +216,7 @@ class Chain:
         self._wq = np.zeros((n, n) if exact else (1, 1))
         self._sc = np.zeros(L.SC_SIZE)
         self._rec = np.zeros(L.R_SIZE)
+        self._stopped: str | None = None
         self.set_state(state if state is not None else initial_state(self.params, seed), validate=state is not None)
 
     # ------------------------------------------------------------------ state
@@ -169,6 +228,7 @@ class Chain:
         self._sc[L.SC_OFFSET] = state.offset
         self._wf[:] = 0.0
         self._wi[:] = 0
+        self._stopped = None
 
     @property
     def state(self) -> ChainState:
@@ -194,10 +254,20 @@ class Chain:
     # ------------------------------------------------------------------ dynamics
     def _raise(self, status, target):
         st = self._wi[L.WI_ST].copy()
-        raise RearrangementError(status, self.state, self._wf[L.WF_V].copy(), st, target, self.params)
+        err = RearrangementError(status, self.state, self._wf[L.WF_V].copy(), st, target, self.params)
+        self._stopped = str(err)
+        raise err
+
+    def _check_running(self):
+        if self._stopped is not None:
+            raise RuntimeError("the chain stopped in the middle of a rearrangement (a "
+                               "RearrangementError was raised: " + self._stopped + "); its state "
+                               "is not at rest: call set_state() with a state at rest before "
+                               "going on")
 
     def half_cycle(self, target: float) -> dict:
         """Drive theta to ``target`` (one half-cycle); returns its record as a dict of floats."""
+        self._check_running()
         target = float(target)
         if not math.isfinite(target) or not (-1.0 < target < 1.0):
             raise ValueError(f"target theta must be finite with -1 < target < 1, got {target!r}")
@@ -214,6 +284,7 @@ class Chain:
         velocity (0 where at rest). Returns the counters of the rearrangement (dissipation,
         starts, stops, reversals, slide_time, ...) as a dict; the state is updated in place.
         """
+        self._check_running()
         n = self.params.n_sliders
         sl = np.asarray(sliding, dtype=np.int64)
         vel = np.asarray(velocities, dtype=np.float64)
@@ -241,6 +312,7 @@ class Chain:
 
         Returns (rec [n, R_SIZE], springs [n, N-1] or an empty array).
         """
+        self._check_running()
         targets = np.ascontiguousarray(targets, dtype=np.float64)
         n = targets.size
         if n and (not np.all(np.isfinite(targets)) or np.any(np.abs(targets) >= 1.0)):
