@@ -31,6 +31,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
+from .envs.slider_chain import draw_start
 from .envs.vector import SliderChainVectorEnv
 
 
@@ -86,12 +87,28 @@ class SB3VecEnv(VecEnv):
         K = self.num_envs
         v = self.venv
         options = [o if o else None for o in self._options]
+        self._check_reset_arguments(list(self._seeds), options)
         v._reset_rows(np.arange(K), list(self._seeds), options)
         v._ready = True
         self.reset_infos = _split_infos(v._reset_infos(np.ones(K, dtype=bool)), K)
         self._reset_seeds()
         self._reset_options()
         return v._observations()
+
+    def _check_reset_arguments(self, seeds, options) -> None:
+        """Validate every sub-env's seed and reset options before any sub-env is re-drawn, so
+        that a bad one raises ``ValueError`` and leaves every sub-env as it was."""
+        v = self.venv
+        for i, s in enumerate(seeds):
+            if s is not None and (isinstance(s, bool) or not isinstance(s, (int, np.integer)) or s < 0):
+                raise ValueError(f"seed of sub-env {i} must be None or an integer >= 0, got {s!r}")
+        for i, o in enumerate(options):
+            if o is None:
+                continue
+            try:  # the same validation as the reset itself, on a throw-away generator
+                draw_start(lambda: np.random.default_rng(0), v.banks, v.default_bank, o, v.params)
+            except ValueError as e:
+                raise ValueError(f"reset options of sub-env {i}: {e}") from None
 
     def step_async(self, actions: np.ndarray) -> None:
         self._actions = actions

@@ -419,11 +419,17 @@ def draw_start(get_rng, banks: dict, default_bank: str, options, params: ChainPa
     if "state" in opts:
         if "bank" in opts or "index" in opts:
             raise ValueError("options['state'] excludes options['bank'] and options['index']")
-        st = validate_start_state(opts["state"], params)
+        st = opts["state"]
+        if isinstance(st, ChainState):   # (validate_start_state would call float() on them first)
+            for k in ("theta", "offset"):
+                v = getattr(st, k)
+                if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, float, np.integer, np.floating)):
+                    raise ValueError(f"options['state'].{k} must be a real number, got {v!r}")
+        st = validate_start_state(st, params)
         u, theta, offset, name, index = st.u, st.theta, st.offset, "state", -1
     else:
         name = opts.get("bank", default_bank)
-        if name not in banks:
+        if not isinstance(name, str) or name not in banks:
             raise ValueError(f"options['bank'] must be one of {tuple(banks)}, got {name!r}")
         b = banks[name]
         if "index" in opts:
@@ -452,10 +458,15 @@ def reset_info(theta: float, has_success: bool) -> dict:
 
 
 def _action_value(action) -> float:
+    """The real number of a (1,)-shaped action; complex, string, boolean and object actions are
+    refused (numpy would silently drop an imaginary part or parse a string)."""
     try:
-        a = np.asarray(action, dtype=np.float64)
+        a = np.asarray(action)
     except (TypeError, ValueError):
         raise ValueError(f"action must be a real array of shape (1,), got {action!r}") from None
+    if a.dtype.kind not in "fiu":
+        raise ValueError(f"action must be a real (float or integer) array of shape (1,), got "
+                         f"{action!r} of dtype {a.dtype}")
     if a.shape != (1,):
         raise ValueError(f"action must have shape (1,), got shape {a.shape}")
     v = float(a[0])

@@ -166,7 +166,7 @@ TASKS = {"unjam": UnjamTask, "position": PositionTask}
 
 def make_task(task: str, target_distance=None, delta: float = 1.0, heat_unit: float = HEAT_UNIT,
               progress_bonus: float = 10.0, success_bonus: float = 10.0) -> Task:
-    if task not in TASKS:
+    if not isinstance(task, str) or task not in TASKS:
         raise ValueError(f"task must be one of {tuple(TASKS)}, got {task!r}")
     cls = TASKS[task]
     D = cls.default_distance if target_distance is None else target_distance
