@@ -18,9 +18,9 @@ import pytest
 
 from slider_env.params import ChainParams
 from slider_env.simulate import simulate
-from slider_env.sweep import (RunSpec, StoreError, Sweep, SweepError, SweepStore, list_runs,
-                              load_run, load_state, parse_values, run_sweep, run_to_store,
-                              select_runs)
+from slider_env.sweep import (RunSpec, StoreError, StoreWarning, Sweep, SweepError, SweepStore,
+                              list_runs, load_run, load_state, parse_values, run_sweep,
+                              run_to_store, select_runs)
 from slider_env.physics.layout import RECORD_FIELDS
 from slider_env.sweep.store import STATE, next_segment
 
@@ -424,15 +424,16 @@ def test_ray_and_local_engines_agree(tmp_path, local_ray, local_store):
         b = load_run(local_store[0], spec.run_id)
         assert_same(a, b)
         assert_same(a, reference(spec))
-    # resuming with Ray: step one run back to its previous commit (done = 180 in slot 1; the
-    # last commit, done = 230, went to slot 0 and left slot 1 alone), then rerun with Ray
+    # resuming with Ray: damage the last commit's resume state (done = 230, slot 0; the commit
+    # before, done = 180, is in slot 1): the run falls back to slot 1 and Ray recomputes the
+    # last segment
     rid = sw[1].run_id
     with SweepStore(tmp_path / "ray.zarr", mode="a") as st:
         g = st._root["runs"][rid]
         assert (g.attrs["done"], g.attrs["state_slot"]) == (230, 0)
-        g["jump"][150:200] = np.nan
-        g.update_attributes({"done": 180, "state_slot": 1, "complete": False})
-    rep = run_sweep(sw, tmp_path / "ray.zarr", engine="ray", progress=False)
+        g[STATE][0] = 7.0
+    with pytest.warns(StoreWarning, match="resume state after 180 half-cycles"):
+        rep = run_sweep(sw, tmp_path / "ray.zarr", engine="ray", progress=False)
     assert rep.completed == [rid] and rep.half_cycles == 50
     assert_same(load_run(tmp_path / "ray.zarr", rid), reference(sw[1]))
 

@@ -2,8 +2,9 @@
 
 - ``grid``: ``RunSpec`` (one run, with a stable ``run_id``) and ``Sweep`` (a product grid over
   (2A, mu_s, N, l0, seed) or an explicit list of runs).
-- ``store``: the on-disk layout and its crash-safe commit protocol; ``load_run``,
-  ``list_runs``, ``select_runs``, ``load_state`` read results back without rerunning.
+- ``store``: the on-disk layout, its crash-safe commit protocol and its checksums (codec and
+  manifest); ``load_run``, ``list_runs``, ``select_runs``, ``load_state`` read results back
+  without rerunning, checking what they read; ``verify_store`` / ``SweepStore.repair``.
 - ``engines``: ``run_sweep`` (local process pool, or Ray) and ``run_to_store`` (one resumable
   long run).
 - ``cli``: ``slider-chain sweep``.
@@ -18,9 +19,10 @@ Example::
 
 from .engines import SweepError, SweepReport, iter_segments, run_sweep, run_to_store
 from .grid import DEFAULT_CHUNK, RunSpec, Sweep, parse_values
-from .store import (RunInfo, StoreError, SweepStore, list_runs, load_run, load_state,
-                    select_runs)
+from .store import (IntegrityError, RunInfo, StoreError, StoreWarning, SweepStore, list_runs,
+                    load_run, load_state, select_runs, verify_store)
 
 __all__ = ["RunSpec", "Sweep", "parse_values", "DEFAULT_CHUNK", "SweepStore", "RunInfo",
-           "StoreError", "load_run", "load_state", "list_runs", "select_runs", "run_sweep",
-           "run_to_store", "iter_segments", "SweepError", "SweepReport"]
+           "StoreError", "IntegrityError", "StoreWarning", "verify_store", "load_run",
+           "load_state", "list_runs", "select_runs", "run_sweep", "run_to_store",
+           "iter_segments", "SweepError", "SweepReport"]

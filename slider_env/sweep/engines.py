@@ -99,9 +99,9 @@ def iter_segments(spec: RunSpec, done: int = 0, state=None):
         v = np.array(state, dtype=np.float64)
         if v.shape != (spec.params.n_sliders + 2,) or not np.all(np.isfinite(v)):
             raise ValueError(f"run {spec.run_id}: invalid resume state of shape {v.shape}")
-        # The state is one the kernels themselves left at rest: no re-validation (it would only
-        # add a second, independent at-rest tolerance).
-        chain.set_state(ChainState(v[:-2].copy(), float(v[-2]), float(v[-1])), validate=False)
+        # The store checked the state's checksum; it must also be at rest (validate_state's
+        # tolerance covers the rounding of every state the kernels produce).
+        chain.set_state(ChainState(v[:-2].copy(), float(v[-2]), float(v[-1])))
     elif done:
         raise ValueError(f"run {spec.run_id}: resuming after {done} half-cycles needs a state")
     while True:

@@ -1,4 +1,5 @@
-"""The on-disk store of sweep results: a zarr (v3) directory, one group per run, crash-safe.
+"""The on-disk store of sweep results: a zarr (v3) directory, one group per run, crash-safe and
+checksummed.
 
 Layout
 ------
@@ -10,19 +11,73 @@ Layout
           attrs: run_id, spec (RunSpec.to_dict(): params, two_amp, seed, warmup, half_cycles,
                  record_springs, chunk), schema, protocol, created, slider_chain_version,
                  fields (the record columns), and the commit record:
-                 done (half-cycles committed, warm-up included), state_slot, complete
+                 done (half-cycles committed, warm-up included), state_slot, complete, manifest
           jump, xg, theta, heat, ...       one float64 [half_cycles] array per
                                            ``layout.RECORD_FIELDS`` column, chunks of ``chunk``
           springs                          float64 [half_cycles, N-1] (absent with --no-springs)
           resume_state                     float64 [2, N+2]: two slots of (u_0..u_{N-1}, theta,
-                                           offset), the ``ChainState`` at a commit
+                                           offset), the ``ChainState`` at a commit; its attrs keep
+                                           a copy of run_id and spec (to rebuild a lost zarr.json)
 
-Arrays are Blosc/zstd compressed with byte shuffle and filled with NaN where nothing was written.
-Record arrays are chunked along the half-cycle axis with the run's ``chunk``, so a segment of
-the simulation fills exactly one store chunk and never touches another one. (One exception: after
-extending a run whose length was not a multiple of ``chunk``, the first new segment completes the
-last, partly committed chunk: a read-modify-write of that key, which the atomic key writes below
-make safe.)
+Arrays are Blosc/zstd compressed with byte shuffle, followed by zarr's ``crc32c`` codec (a
+CRC-32C of every stored chunk, checked by zarr on every read), and filled with NaN where nothing
+was written. Record arrays are chunked along the half-cycle axis with the run's ``chunk``, so a
+segment of the simulation fills exactly one store chunk and never touches another one. (One
+exception: after extending a run whose length was not a multiple of ``chunk``, the first new
+segment completes the last, partly committed chunk: a read-modify-write of that key, which the
+atomic key writes below make safe.)
+
+Integrity: codec checksums and the manifest
+-------------------------------------------
+Two independent checks guard every committed value:
+
+* the ``crc32c`` codec of every array detects a chunk whose bytes changed (a flipped bit, a
+  truncated file) when zarr decodes it;
+* the run's **manifest** (attribute ``manifest``, written in the same single attribute write as
+  ``done``, i.e. at every commit) lists, per array, the chunks written and a CRC-32C of their
+  committed content (the little-endian float64 values, C order, of the chunk's committed rows
+  only, so that completing a partial chunk keeps the committed rows' checksum), their ``count``,
+  the ``rows`` committed, and for each resume-state slot the ``done`` it was written at and the
+  CRC-32C of its N + 2 values. A deleted chunk (which zarr would silently read as its NaN fill
+  value), a chunk replaced by another valid one, or an altered resume state therefore fail the
+  manifest just as a damaged chunk fails the codec.
+
+Every read verifies what it reads: ``load`` (``load_run``, ``simulate --store``, ``reproduce``)
+checks each chunk it returns; ``runs``/``list_runs`` and ``sweep --list`` check the structure
+(every run's metadata readable and consistent, every committed chunk present); ``load_state`` and resumption check the resume state's
+checksum and that it is at rest (``chain.validate_state``). A failed check raises
+``IntegrityError``: one line naming the store, the run, the field and the chunk (and its rows).
+``SweepStore.verify`` (``slider-chain sweep --verify STORE``) checks every run in full and lists
+every problem.
+
+Repair: ``prepare`` (every resume: ``run_sweep``, ``run_to_store``, ``simulate --store``,
+``reproduce``) checks the run in full before continuing it and, if anything committed is wrong,
+rewinds it to its last verified resume point: the latest resume slot whose state passes its
+checksum and ``validate_state`` and that lies before the first damaged chunk (with two slots, a
+damaged current slot falls back to the other one); with none, the run restarts from its seed. A
+run whose structure is broken (its zarr.json unreadable, an array deleted or its metadata
+unreadable, a manifest inconsistent with ``done``) is re-created and restarts. Each repair is
+announced by a ``StoreWarning`` naming what was damaged; nothing wrong is kept, and because the
+dynamics is deterministic the recomputed rows equal the lost ones bit for bit.
+``SweepStore.repair`` (``slider-chain sweep --repair STORE``) does the same for every run without
+needing the sweep's grid (specs are read from the store, or from the copy kept in the
+``resume_state`` attributes when a zarr.json is lost).
+
+The inactive resume slot is only a fallback: after a kill between writing it and the commit it
+holds a newer, uncommitted state, so a mismatch there is expected and never reported as damage;
+it only stops that slot from being used as a fallback.
+
+Stores written before the manifest (store format version 1, runs without ``manifest``; their
+arrays have no ``crc32c`` codec) remain readable. Decision: such *legacy* runs are checked for
+everything that can be checked without a checksum (every committed chunk present and decodable,
+every committed value finite, the resume state at rest) and a ``StoreWarning`` says once per store
+and process that a changed value cannot be detected in them. The first writer that prepares such
+a run (a resumed or extended sweep, ``simulate --store``, ``reproduce``, ``sweep --repair``)
+*seals* it: after those checks pass it writes a manifest of the stored content, which protects it
+from then on (its arrays keep their codecs; the manifest records ``chunk_codec: null``); a legacy
+run that fails them is re-created and recomputed. Opening a version-1 store for writing marks it
+version 2, so that older slider-chain versions, which do not maintain manifests, refuse to write
+to it.
 
 Commit protocol (one writer per store, the driver process)
 ----------------------------------------------------------
@@ -35,24 +90,27 @@ driver receives the next segment from a worker and commits it in this order:
 2. the chain state at its end into ``resume_state[slot']`` with ``slot' != state_slot``: the
    slot the current commit points to is never overwritten (double buffering);
 3. last, one update of the run group's attributes: ``done += n``, ``state_slot = slot'``,
-   ``complete``, written together in a single ``zarr.json`` write (``Group.update_attributes``;
-   note that ``group.attrs.update(d)`` would write the file once per key, and a kill between
-   those writes would pair the new ``done`` with the old ``state_slot``). This is the commit
-   point.
+   ``complete`` and the updated ``manifest``, written together in a single ``zarr.json`` write
+   (``Group.update_attributes``; note that ``group.attrs.update(d)`` would write the file once
+   per key, and a kill between those writes would pair the new ``done`` with the old
+   ``state_slot``). This is the commit point.
 
 On restart only the attributes are trusted: the run resumes from ``resume_state[state_slot]``
-after ``done`` half-cycles (``state_slot = -1``: nothing committed, start from the seed). A kill
-at any moment loses at most the segment in flight; data written beyond ``done`` is ignored by
-readers and rewritten, identically, by the resumed run. Because the dynamics is deterministic
-given the state at rest, the resumed run's data equals an uninterrupted run bit for bit.
+after ``done`` half-cycles (``state_slot = -1``: nothing committed, start from the seed), once
+that state has passed its checksum and ``validate_state``. A kill at any moment loses at most the
+segment in flight; data written beyond ``done`` is ignored by readers and rewritten, identically,
+by the resumed run. Because the dynamics is deterministic given the state at rest, the resumed
+run's data equals an uninterrupted run bit for bit.
 
 Why this is safe: every zarr key (a chunk, a ``zarr.json``) is written by zarr's ``LocalStore``
 to a temporary file then renamed over its key (zarr >= 3.1.3, checked when a store is opened),
 so a reader sees either the old or the new content of a key, never a torn one. Steps 1-3 are
 separate keys, written in order (each write has returned, i.e. reached the operating system,
-before the next starts; ``test_commit_order_and_single_counter_write`` checks the sequence). The protection is against the death of processes
-(SIGKILL, OOM killer, Ctrl-C), not against power loss or a kernel crash (no fsync). A killed
-write leaves a ``*.partial`` temporary file; the writer removes those of a run before resuming it.
+before the next starts; ``test_commit_order_and_single_counter_write`` checks the sequence). The
+protection is against the death of processes (SIGKILL, OOM killer, Ctrl-C), not against power
+loss or a kernel crash (no fsync); damage of the files themselves is what the checksums detect.
+A killed write leaves a ``*.partial`` temporary file; the writer removes those of a run before
+resuming it.
 
 Run creation follows the same rule: the group is created with its spec but without ``done``,
 then the arrays, then ``done = 0`` is set; a group without ``done`` is re-initialised.
@@ -74,13 +132,15 @@ Stores are local directories (on a cluster, the driver's disk: results travel ba
 
 from __future__ import annotations
 
+import copy
 import datetime
 import glob
 import json
 import math
 import os
+import shutil
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -90,17 +150,68 @@ from ..records import HalfCycleRecords
 from .grid import PROTOCOL, SCHEMA, RunSpec
 
 FORMAT = "slider-chain-sweep-store"
-FORMAT_VERSION = 1
+#: 2: runs carry a manifest and crc32c-coded arrays (1: before; still readable, see above).
+FORMAT_VERSION = 2
+MANIFEST_VERSION = 1
 RUNS = "runs"
 SPRINGS = "springs"
 STATE = "resume_state"
+MANIFEST = "manifest"
 #: Store chunks of the spring array hold at most this many bytes (split along the springs if
 #: a run's ``chunk`` x (N - 1) would exceed it; rows are still aligned with segments).
 _MAX_CHUNK_BYTES = 64 * 2**20
+#: Values read per block while verifying (bounds the memory of a check).
+_VERIFY_BLOCK_VALUES = 2**22
 
 
 class StoreError(ValueError):
     """The store cannot be used as asked (wrong format, busy, unknown run, conflicting spec)."""
+
+
+class StoreWarning(UserWarning):
+    """Something in a store was repaired, or cannot be fully verified (legacy runs)."""
+
+
+@dataclass(frozen=True)
+class Damage:
+    """One problem found in a stored run.
+
+    ``field`` is a record field, ``"springs"``, ``"resume_state"``, ``"manifest"`` or
+    ``"zarr.json"`` (the run's attributes); ``chunk`` the zarr chunk key (``"c/3"``, ``"c/3/0"``)
+    or None for a whole array or file; ``rows`` the recorded rows [first, last] it covers.
+    """
+
+    run_id: str
+    field: str
+    chunk: str | None
+    what: str
+    rows: tuple | None = None
+
+    def describe(self) -> str:
+        where = self.field if self.field in ("zarr.json", "manifest") else f"field {self.field}"
+        if self.chunk is not None:
+            where += f", chunk {self.chunk}"
+        if self.rows is not None:
+            where += f" (rows {self.rows[0]}-{self.rows[1]})"
+        return f"{where}: {self.what}"
+
+    def line(self, store) -> str:
+        return f"store {str(store)!r}, run {self.run_id}, {self.describe()}"
+
+
+class IntegrityError(StoreError):
+    """Stored data failed a check (missing or damaged chunk, unreadable metadata, altered resume
+    state). The message is one line naming the store, run, field and chunk; ``damage`` lists
+    every problem found (``Damage``)."""
+
+    def __init__(self, store, damage: list):
+        self.store = str(store)
+        self.damage = list(damage)
+        msg = self.damage[0].line(store)
+        if len(self.damage) > 1:
+            msg += f" (and {len(self.damage) - 1} more problem(s))"
+        msg += f"; 'slider-chain sweep --verify {store}' lists them, '--repair' recomputes"
+        super().__init__(msg)
 
 
 #: Oldest zarr whose LocalStore writes every key atomically (temp file + rename,
@@ -123,10 +234,19 @@ def _zarr():
     return zarr
 
 
-def _compressor():
-    from zarr.codecs import BloscCodec
+def _compressors():
+    """Blosc/zstd, then a CRC-32C of the compressed bytes (zarr checks it on every read)."""
+    from zarr.codecs import BloscCodec, Crc32cCodec
 
-    return BloscCodec(cname="zstd", clevel=5, shuffle="shuffle")
+    return (BloscCodec(cname="zstd", clevel=5, shuffle="shuffle"), Crc32cCodec())
+
+
+def crc32c(values, crc: int = 0) -> int:
+    """CRC-32C of the little-endian float64 bytes (C order) of ``values``, continuing ``crc``."""
+    import google_crc32c
+
+    b = np.ascontiguousarray(values, dtype="<f8")
+    return int(google_crc32c.extend(crc, memoryview(b).cast("B")))
 
 
 def next_segment(done: int, warmup: int, half_cycles: int, chunk: int) -> tuple[int, bool]:
@@ -166,7 +286,7 @@ class RunInfo:
     @property
     def recorded(self) -> int:
         """Committed recorded half-cycles (rows of the arrays that may be read)."""
-        return max(0, min(self.done - self.spec.warmup, self.spec.half_cycles))
+        return _recorded(self.spec, self.done)
 
     @property
     def complete(self) -> bool:
@@ -187,11 +307,22 @@ class RunInfo:
         return d
 
 
+def _recorded(spec: RunSpec, done: int) -> int:
+    return max(0, min(done - spec.warmup, spec.half_cycles))
+
+
 def _info_from_attrs(attrs: dict) -> RunInfo:
     spec = RunSpec.from_dict(attrs["spec"])
-    return RunInfo(run_id=attrs["run_id"], spec=spec, done=int(attrs["done"]),
+    info = RunInfo(run_id=attrs["run_id"], spec=spec, done=int(attrs["done"]),
                    state_slot=int(attrs["state_slot"]), created=attrs.get("created", ""),
                    version=attrs.get("slider_chain_version", ""))
+    if not (0 <= info.done <= spec.total) or info.state_slot not in (-1, 0, 1) \
+            or (info.state_slot < 0) != (info.done == 0):
+        raise ValueError(f"inconsistent commit record (done={info.done}, "
+                         f"state_slot={info.state_slot}, total={spec.total})")
+    if info.run_id != spec.run_id:
+        raise ValueError(f"run_id {info.run_id!r} does not match its spec ({spec.run_id})")
+    return info
 
 
 def _remove_partials(directory: Path, deep: bool = False) -> int:
@@ -210,6 +341,419 @@ def _remove_partials(directory: Path, deep: bool = False) -> int:
     return n
 
 
+def _short(e: BaseException) -> str:
+    text = " ".join(str(e).split())
+    if len(text) > 160:
+        text = text[:157] + "..."
+    return f"{type(e).__name__}: {text}" if text else type(e).__name__
+
+
+def _empty_manifest(spec: RunSpec, springs_cols: int | None, codec: str | None = "crc32c") -> dict:
+    chunks = {name: [] for name in RECORD_FIELDS}
+    if spec.record_springs:
+        chunks[SPRINGS] = []
+    return {"version": MANIFEST_VERSION, "checksum": "crc32c-float64le", "chunk_codec": codec,
+            "chunk_rows": spec.chunk, "springs_cols": springs_cols, "rows": 0, "count": 0,
+            "chunks": chunks, "state": [None, None]}
+
+
+def _springs_cols(n_sliders: int, chunk: int) -> int:
+    """Springs per store chunk of the spring array (all of them unless a chunk would be large)."""
+    return max(1, min(n_sliders - 1, _MAX_CHUNK_BYTES // (8 * chunk)))
+
+
+def _count_chunks(chunks: dict) -> int:
+    n = 0
+    for name, lst in chunks.items():
+        for e in lst:
+            n += len(e) if isinstance(e, list) else 1
+    return n
+
+
+_LEGACY_WARNED: set = set()
+
+
+# ---------------------------------------------------------------------------- one run's check
+class _Run:
+    """One run of a store, opened for checking and reading (see the module's Integrity section).
+
+    ``damage`` collects problems; ``structural`` is set when the run cannot be continued at all
+    (re-create it); ``first_bad_row`` is the first recorded row of the first damaged data chunk;
+    ``resume_points`` maps the resume slots that passed their checks to their ``done``.
+    """
+
+    def __init__(self, store: "SweepStore", run_id: str):
+        self.store = store
+        self.rid = run_id
+        self.dir = store.path / RUNS / run_id
+        self.damage: list[Damage] = []
+        self.structural = False
+        self.uninitialised = False
+        self.group = None
+        self.attrs: dict | None = None
+        self.info: RunInfo | None = None
+        self.spec: RunSpec | None = None
+        self.manifest: dict | None = None
+        self.legacy = False
+        self.arrays: dict = {}
+        self.first_bad_row: int | None = None
+        self.resume_points: dict[int, int] = {}
+        self.computed: dict = {}      # legacy runs: the checksums of what was read (to seal)
+        self.state_crcs: dict = {}
+
+    # -------------------------------------------------------------- helpers
+    def _bad(self, fld, chunk, what, rows=None, structural=False, row0=None):
+        self.damage.append(Damage(self.rid, fld, chunk, what, rows))
+        if structural:
+            self.structural = True
+        if row0 is not None:
+            self.first_bad_row = row0 if self.first_bad_row is None else min(self.first_bad_row, row0)
+
+    @property
+    def ok(self) -> bool:
+        return not self.damage
+
+    @property
+    def recorded(self) -> int:
+        return self.info.recorded if self.info is not None else 0
+
+    def field_names(self, springs: bool = True) -> list[str]:
+        names = list(RECORD_FIELDS)
+        if springs and self.spec is not None and self.spec.record_springs:
+            names.append(SPRINGS)
+        return names
+
+    # -------------------------------------------------------------- attributes
+    def open(self) -> "_Run":
+        meta = self.dir / "zarr.json"
+        if not meta.is_file():
+            others = [p for p in self.dir.iterdir() if not p.name.endswith(".partial")] \
+                if self.dir.is_dir() else []
+            if others:   # arrays without their group's metadata: the zarr.json was lost
+                self._bad("zarr.json", None, "missing (the run's attributes are lost)", structural=True)
+                self._spec_from_backup()
+            else:        # killed while creating the group: nothing was committed
+                self.uninitialised = True
+            return self
+        try:
+            self.group = self.store._root[RUNS][self.rid]
+            self.attrs = dict(self.group.attrs)
+        except Exception as e:  # noqa: BLE001 - any parse error of a damaged file
+            self._bad("zarr.json", None, f"unreadable ({_short(e)})", structural=True)
+            self._spec_from_backup()
+            return self
+        if "done" not in self.attrs:
+            self.uninitialised = True
+            return self
+        try:
+            self.info = _info_from_attrs(self.attrs)
+        except Exception as e:  # noqa: BLE001
+            self._bad("zarr.json", None, f"invalid run record ({_short(e)})", structural=True)
+            self._spec_from_backup()
+            return self
+        self.spec = self.info.spec
+        if self.rid != self.info.run_id:
+            self._bad("zarr.json", None, f"belongs to run {self.info.run_id}, not to its directory",
+                      structural=True)
+            return self
+        m = self.attrs.get(MANIFEST)
+        if m is None:
+            self.legacy = True
+            return self
+        self._check_manifest(m)
+        return self
+
+    def _spec_from_backup(self) -> None:
+        """The spec copy in the resume_state array's attributes (runs written with manifests)."""
+        try:
+            with open(self.dir / STATE / "zarr.json") as f:
+                attrs = json.load(f).get("attributes", {})
+            spec = RunSpec.from_dict(attrs["spec"])
+            if spec.run_id == self.rid:
+                self.spec = spec
+        except Exception:  # noqa: BLE001 - no usable copy: the spec is unrecoverable
+            pass
+
+    def _check_manifest(self, m) -> None:
+        spec, info = self.spec, self.info
+        try:
+            if not isinstance(m, dict) or int(m.get("version", 0)) > MANIFEST_VERSION:
+                raise ValueError("unknown manifest format")
+            if m["chunk_rows"] != spec.chunk:
+                raise ValueError(f"chunk_rows {m['chunk_rows']} != the spec's chunk {spec.chunk}")
+            if m["rows"] != info.recorded:
+                raise ValueError(f"rows {m['rows']} != {info.recorded} committed")
+            need = math.ceil(info.recorded / spec.chunk)
+            names = self.field_names()
+            if sorted(m["chunks"]) != sorted(names):
+                raise ValueError("wrong set of arrays")
+            for name in names:
+                if len(m["chunks"][name]) != need:
+                    raise ValueError(f"{len(m['chunks'][name])} chunk(s) of {name} listed, "
+                                     f"{need} committed")
+            if m["count"] != _count_chunks(m["chunks"]):
+                raise ValueError("count differs from the chunks listed")
+            st = m["state"]
+            if len(st) != 2:
+                raise ValueError("state must list two slots")
+            if info.state_slot >= 0:
+                cur = st[info.state_slot]
+                if not cur or int(cur["done"]) != info.done:
+                    raise ValueError(f"resume slot {info.state_slot} is not the one of done={info.done}")
+        except (KeyError, TypeError, ValueError) as e:
+            self._bad("manifest", None, f"inconsistent with the commit record ({_short(e)})",
+                      structural=True)
+            return
+        self.manifest = m
+
+    # -------------------------------------------------------------- arrays
+    def open_arrays(self, names=None) -> None:
+        """Open the arrays (metadata checks); names: the fields to open (default all + state)."""
+        if self.group is None or self.info is None:
+            return
+        spec = self.spec
+        N = spec.params.n_sliders
+        names = (self.field_names() + [STATE]) if names is None else names
+        for name in names:
+            if name in self.arrays:
+                continue
+            if not (self.dir / name / "zarr.json").is_file():
+                what = "array missing (its directory was deleted)" if not (self.dir / name).exists() \
+                    else "array metadata (zarr.json) missing"
+                self._bad(name, None, what, structural=True)
+                continue
+            try:
+                arr = self.group[name]
+                shape, chunks, dtype = tuple(arr.shape), tuple(arr.chunks), arr.dtype
+                codecs = [c.to_dict().get("name") for c in arr.metadata.codecs]
+            except Exception as e:  # noqa: BLE001
+                self._bad(name, None, f"array metadata unreadable ({_short(e)})", structural=True)
+                continue
+            if name == STATE:
+                ok = shape == (2, N + 2) and chunks == (1, N + 2)
+            elif name == SPRINGS:
+                ok = (len(shape) == 2 and shape[0] >= spec.half_cycles and shape[1] == N - 1
+                      and chunks[0] == spec.chunk)
+            else:
+                ok = len(shape) == 1 and shape[0] >= spec.half_cycles and chunks == (spec.chunk,)
+            if not ok or dtype != np.float64:
+                self._bad(name, None, f"array of shape {shape}, chunks {chunks}, dtype {dtype} does "
+                          "not match the run's spec", structural=True)
+                continue
+            if self.manifest is not None and self.manifest.get("chunk_codec") == "crc32c" \
+                    and "crc32c" not in codecs:
+                self._bad(name, None, "array metadata lost its crc32c codec", structural=True)
+                continue
+            if name == SPRINGS and self.manifest is not None \
+                    and self.manifest.get("springs_cols") not in (None, chunks[1]):
+                self._bad(name, None, "column chunking differs from the manifest's", structural=True)
+                continue
+            self.arrays[name] = arr
+
+    def _key(self, name, coords) -> str:
+        return self.arrays[name].metadata.encode_chunk_key(tuple(coords))
+
+    def _blocks(self, name):
+        """Column blocks of an array (1 for the 1-D record arrays)."""
+        arr = self.arrays[name]
+        if arr.ndim == 1:
+            return [None]
+        cols = arr.chunks[1]
+        return [(j, j * cols, min((j + 1) * cols, arr.shape[1])) for j in range(math.ceil(arr.shape[1] / cols))]
+
+    def check_presence(self, names=None, upto: int | None = None) -> set:
+        """Every committed chunk of ``names`` (rows < upto, default all committed) is a file;
+        returns the set of (name, k) found missing."""
+        missing = set()
+        if self.info is None:
+            return missing
+        C = self.spec.chunk
+        upto = self.recorded if upto is None else upto
+        for name in (self.field_names() if names is None else names):
+            if name not in self.arrays:
+                continue
+            for k in range(math.ceil(upto / C)):
+                for b in self._blocks(name):
+                    coords = (k,) if b is None else (k, b[0])
+                    key = self._key(name, coords)
+                    if not (self.dir / name / key).is_file():
+                        rows = (k * C, min((k + 1) * C, self.recorded) - 1)
+                        self._bad(name, key, "missing", rows, row0=k * C)
+                        missing.add((name, k))
+        return missing
+
+    def read_field(self, name, upto: int | None = None, missing=frozenset()):
+        """Rows [0, upto) of an array (upto: a multiple of the chunk or the committed rows),
+        each chunk checked; returns the array, or None if anything in it is damaged."""
+        arr = self.arrays.get(name)
+        if arr is None:
+            return None
+        C = self.spec.chunk
+        rec = self.recorded
+        upto = rec if upto is None else upto
+        nk = math.ceil(upto / C)
+        width = 1 if arr.ndim == 1 else arr.shape[1]
+        out = np.empty((upto,) if arr.ndim == 1 else (upto, width))
+        per_block = max(1, _VERIFY_BLOCK_VALUES // (C * width))
+        good = True
+        listed = self.manifest["chunks"][name] if self.manifest is not None else None
+        if self.legacy:
+            self.computed.setdefault(name, [])
+        for k0 in range(0, nk, per_block):
+            k1 = min(nk, k0 + per_block)
+            lo, hi = k0 * C, min(k1 * C, upto)
+            try:
+                out[lo:hi] = arr[lo:hi]
+                unreadable = {}
+            except Exception:  # noqa: BLE001 - locate the damaged chunk(s) one by one
+                unreadable = {}
+                for k in range(k0, k1):
+                    a, b = k * C, min((k + 1) * C, upto)
+                    try:
+                        out[a:b] = arr[a:b]
+                    except Exception as e:  # noqa: BLE001
+                        unreadable[k] = e
+            for k in range(k0, k1):
+                a, b = k * C, min((k + 1) * C, rec)
+                rows = (a, b - 1)
+                if (name, k) in missing:
+                    good = False
+                    continue
+                if k in unreadable:
+                    e = unreadable[k]
+                    what = ("checksum mismatch (the chunk's bytes changed: a flipped bit or a "
+                            "truncated file)" if "checksum" in str(e).lower()
+                            else f"unreadable ({_short(e)})")
+                    key = self._key(name, (k,) if arr.ndim == 1 else (k, 0))
+                    self._bad(name, key, what, rows, row0=a)
+                    good = False
+                    continue
+                crcs = []
+                for blk in self._blocks(name):
+                    vals = out[a:b] if blk is None else out[a:b, blk[1]:blk[2]]
+                    crcs.append(crc32c(vals))
+                    key = self._key(name, (k,) if blk is None else (k, blk[0]))
+                    if listed is not None:
+                        want = listed[k] if blk is None else listed[k][blk[0]]
+                        if crcs[-1] != want:
+                            self._bad(name, key, "content differs from the manifest's checksum "
+                                      "(a chunk replaced or rewritten)", rows, row0=a)
+                            good = False
+                    elif not np.all(np.isfinite(vals)):
+                        self._bad(name, key, "non-finite values in committed rows (a lost or "
+                                  "damaged chunk)", rows, row0=a)
+                        good = False
+                if self.legacy:
+                    self.computed[name].append(crcs[0] if arr.ndim == 1 else crcs)
+        return out if good else None
+
+    def read_slot(self, slot: int):
+        """(vector, problem): the resume slot's state if it passes its checksum and validate_state."""
+        from ..chain import ChainState, validate_state
+
+        arr = self.arrays.get(STATE)
+        if arr is None:
+            return None, "the resume_state array is unusable"
+        try:
+            v = np.asarray(arr[slot], dtype=np.float64)
+        except Exception as e:  # noqa: BLE001
+            what = "checksum mismatch" if "checksum" in str(e).lower() else f"unreadable ({_short(e)})"
+            return None, what
+        c = crc32c(v)
+        self.state_crcs[slot] = c
+        if self.manifest is not None:
+            entry = self.manifest["state"][slot]
+            if not entry:
+                return None, "not listed in the manifest"
+            if c != int(entry["crc"]):
+                return None, "content differs from the manifest's checksum (the state was altered)"
+        try:
+            validate_state(ChainState(v[:-2].copy(), float(v[-2]), float(v[-1])), self.spec.params,
+                           name="resume state")
+        except ValueError as e:
+            return None, f"refused by validate_state ({e})"
+        return v, None
+
+    def check_slots(self) -> None:
+        """The current slot must pass (else damage); the other one is a fallback if it passes."""
+        info = self.info
+        if info is None or info.state_slot < 0 or STATE not in self.arrays:
+            return
+        cur = info.state_slot
+        _, problem = self.read_slot(cur)
+        if problem is None:
+            self.resume_points[cur] = info.done
+        else:
+            key = self._key(STATE, (cur, 0))
+            self._bad(STATE, key, f"slot {cur} (after {info.done} half-cycles): {problem}")
+        other = 1 - cur
+        if self.manifest is not None and self.manifest["state"][other]:
+            done_o = int(self.manifest["state"][other]["done"])
+            if done_o < info.done:
+                _, p = self.read_slot(other)
+                if p is None:
+                    self.resume_points[other] = done_o
+
+    def check(self, level: str = "full") -> "_Run":
+        """``"structure"``: metadata and chunk presence; ``"full"``: also every chunk's content
+        and the resume slots."""
+        self.open()
+        if self.uninitialised or self.structural:
+            return self
+        if level == "structure":
+            # cheap: no array is opened; chunk files by their default keys
+            C = self.spec.chunk
+            for name in self.field_names() + [STATE]:
+                if not (self.dir / name / "zarr.json").is_file():
+                    what = "array missing (its directory was deleted)" if not (self.dir / name).exists() \
+                        else "array metadata (zarr.json) missing"
+                    self._bad(name, None, what, structural=True)
+            if self.structural:
+                return self
+            N = self.spec.params.n_sliders
+            cols = (self.manifest or {}).get("springs_cols") or _springs_cols(N, C)
+            keys = {name: [] for name in self.field_names()}
+            for k in range(math.ceil(self.recorded / C)):
+                for name in RECORD_FIELDS:
+                    keys[name].append((k, f"c/{k}"))
+                if SPRINGS in keys:
+                    keys[SPRINGS] += [(k, f"c/{k}/{j}") for j in range(math.ceil((N - 1) / cols))]
+            for name, lst in keys.items():
+                for k, key in lst:
+                    if not (self.dir / name / key).is_file():
+                        rows = (k * C, min((k + 1) * C, self.recorded) - 1)
+                        self._bad(name, key, "missing", rows, row0=k * C)
+            slot = self.info.state_slot
+            if slot >= 0 and not (self.dir / STATE / f"c/{slot}/0").is_file():
+                self._bad(STATE, f"c/{slot}/0", f"slot {slot} (after {self.info.done} "
+                          "half-cycles): missing")
+            return self
+        self.open_arrays()
+        if self.structural:
+            return self
+        if self.legacy:
+            _warn_legacy(self.store.path)
+        missing = self.check_presence()
+        for name in self.field_names():
+            self.read_field(name, missing=missing)
+        self.check_slots()
+        return self
+
+
+def _warn_legacy(path) -> None:
+    key = os.path.realpath(str(path))
+    if key in _LEGACY_WARNED:
+        return
+    _LEGACY_WARNED.add(key)
+    warnings.warn(
+        f"store {str(path)!r} has runs written before checksums (no manifest): checked for missing, "
+        "unreadable and non-finite chunks and for a resume state at rest only, so a changed value "
+        f"cannot be detected in them; the next writer (a resumed sweep, or 'slider-chain sweep --repair "
+        f"{path}') seals them (adds manifests)",
+        StoreWarning, stacklevel=3)
+
+
+# ---------------------------------------------------------------------------- the store
 class SweepStore:
     """A sweep store at ``path``: ``mode="r"`` to read, ``"a"`` to create/write (exclusive).
 
@@ -235,7 +779,12 @@ class SweepStore:
                 and any(not f.name.endswith(".partial") for f in self.path.iterdir())):
             raise StoreError(f"{str(self.path)!r} is a non-empty directory that is not a sweep "
                              "store; give a new or empty path")
-        self.path.mkdir(parents=True, exist_ok=True)
+        try:
+            self.path.mkdir(parents=True, exist_ok=True)
+            check_writable_dir(self.path)
+        except OSError as e:
+            raise StoreError(f"cannot write the store {str(self.path)!r}: "
+                             f"{e.strerror or _short(e)}") from None
         self._lock()
         try:
             _remove_partials(self.path)
@@ -243,7 +792,10 @@ class SweepStore:
                 zarr.open_group(str(self.path), mode="a", attributes={
                     "slider_chain_store": {"format": FORMAT, "version": FORMAT_VERSION}})
             self._root = self._open_root(zarr, "a")
-            self._check_format()
+            version = self._check_format()
+            if version < FORMAT_VERSION:  # see "Stores written before the manifest"
+                self._root.update_attributes(
+                    {"slider_chain_store": {"format": FORMAT, "version": FORMAT_VERSION}})
             if RUNS not in self._root:
                 self._root.create_group(RUNS)
             _remove_partials(self.path / RUNS)
@@ -255,15 +807,21 @@ class SweepStore:
         try:
             return zarr.open_group(str(self.path), mode=mode)
         except Exception as e:  # not a zarr group at all
-            raise StoreError(f"{str(self.path)!r} is not a sweep store ({e})") from None
+            raise StoreError(f"{str(self.path)!r} is not a sweep store (its zarr.json: {_short(e)})") from None
 
-    def _check_format(self):
+    def _check_format(self) -> int:
         fmt = dict(self._root.attrs).get("slider_chain_store")
         if not isinstance(fmt, dict) or fmt.get("format") != FORMAT:
             raise StoreError(f"{str(self.path)!r} is a zarr store but not a slider-chain sweep store")
-        if int(fmt.get("version", 0)) > FORMAT_VERSION:
+        try:
+            version = int(fmt.get("version", 0))
+        except (TypeError, ValueError):
+            raise StoreError(f"{str(self.path)!r}: unreadable store format version "
+                             f"{fmt.get('version')!r}") from None
+        if version > FORMAT_VERSION:
             raise StoreError(f"{str(self.path)!r} has store format version {fmt.get('version')}, "
                              f"newer than this code's {FORMAT_VERSION}; upgrade slider-chain")
+        return version
 
     def _lock(self):
         import fcntl
@@ -296,65 +854,97 @@ class SweepStore:
             pass
 
     # ------------------------------------------------------------------ reading
-    def _runs_group(self):
-        return self._root[RUNS] if RUNS in self._root else None
-
     def run_ids(self) -> list[str]:
-        g = self._runs_group()
-        if g is None:
+        """Every run directory of the store (whether or not its metadata is readable)."""
+        d = self.path / RUNS
+        if not d.is_dir():
             return []
-        with warnings.catch_warnings():  # stray *.partial files of a killed write
-            warnings.filterwarnings("ignore", message=".*not recognized as a component.*")
-            return sorted(g.group_keys())
+        return sorted(p.name for p in d.iterdir() if p.is_dir())
 
-    def _run_attrs(self, run_id: str) -> dict | None:
-        g = self._runs_group()
-        if g is None or not isinstance(run_id, str) or "/" in run_id or run_id not in g:
-            return None
-        return dict(g[run_id].attrs)
+    def _run(self, run_id: str) -> _Run:
+        """The run, its attributes checked (IntegrityError if unreadable; StoreError if absent)."""
+        if not isinstance(run_id, str) or not run_id or "/" in run_id or run_id.startswith(".") \
+                or not (self.path / RUNS / run_id).is_dir():
+            raise StoreError(f"no run {run_id!r} in the store {str(self.path)!r}")
+        r = _Run(self, run_id).open()
+        if r.uninitialised:
+            raise StoreError(f"no run {run_id!r} in the store {str(self.path)!r}")
+        if r.damage:
+            raise IntegrityError(self.path, r.damage)
+        return r
 
     def info(self, run_id: str) -> RunInfo:
-        attrs = self._run_attrs(run_id)
-        if attrs is None or "done" not in attrs:
-            raise StoreError(f"no run {run_id!r} in the store {str(self.path)!r}")
-        return _info_from_attrs(attrs)
+        return self._run(run_id).info
 
     def runs(self) -> list[RunInfo]:
-        """Every initialised run of the store, sorted by chain parameters, then 2A, then seed."""
+        """Every initialised run of the store, sorted by chain parameters, then 2A, then seed.
+
+        Checks every run's structure (readable metadata, every committed chunk present); raises
+        ``IntegrityError`` on the first damaged run."""
         out = []
         for rid in self.run_ids():
-            attrs = self._run_attrs(rid)
-            if attrs is not None and "done" in attrs:
-                out.append(_info_from_attrs(attrs))
+            r = _Run(self, rid).check("structure")
+            if r.uninitialised:
+                continue
+            if r.damage:
+                raise IntegrityError(self.path, r.damage)
+            out.append(r.info)
+        return _sorted_infos(out)
 
-        def key(i: RunInfo):
-            p = i.spec.params
-            return (p.solver, p.n_sliders, p.l0, p.tan_alpha, p.mu_d, p.mu_s, p.dt,
-                    i.spec.two_amp, i.spec.seed, i.spec.warmup, i.run_id)
-
-        return sorted(out, key=key)
+    def verify(self, run_ids=None, level: str = "full") -> list["RunCheck"]:
+        """Check every run (or ``run_ids``): ``level="full"`` its metadata, every committed
+        chunk's presence, codec checksum and manifest checksum, and its resume state;
+        ``"structure"`` only the metadata and the presence of the committed chunks (no data
+        read: what ``sweep --list`` shows). Never raises for damage: returns one ``RunCheck``
+        per run (uninitialised runs left out)."""
+        if level not in ("full", "structure"):
+            raise ValueError(f"level must be 'full' or 'structure', got {level!r}")
+        out = []
+        for rid in (self.run_ids() if run_ids is None else run_ids):
+            r = _Run(self, rid).check(level)
+            if not r.uninitialised:
+                out.append(RunCheck.of(r))
+        # the order of runs(): chain parameters, 2A, seed; runs without readable metadata last
+        order = {i.run_id: k for k, i in enumerate(_sorted_infos([c.info for c in out if c.info]))}
+        return sorted(out, key=lambda c: (c.info is None, order.get(c.run_id, 0), c.run_id))
 
     def load(self, run_id: str, require_complete: bool = False, springs: bool = True,
              half_cycles: int | None = None) -> HalfCycleRecords:
         """The committed records of a run (all of them once it is complete); ``springs=False``
         skips reading the spring lengths (an empty [0, 1] array, as for runs without them);
-        ``half_cycles`` reads at most that many (the first ones: a prefix of a longer run)."""
-        info = self.info(run_id)
+        ``half_cycles`` reads at most that many (the first ones: a prefix of a longer run).
+        Every chunk read is checked; ``IntegrityError`` names the first damaged one."""
+        r = self._run(run_id)
+        info = r.info
         want = info.spec.half_cycles if half_cycles is None else int(half_cycles)
         if require_complete and info.recorded < want:
             raise StoreError(f"run {run_id!r} is not complete ({info.recorded}/{want} recorded "
                              f"half-cycles committed)")
-        g = self._root[RUNS][run_id]
         n = min(info.recorded, want)
+        C = info.spec.chunk
+        upto = min(info.recorded, math.ceil(n / C) * C)
+        with_springs = info.spec.record_springs and springs
+        names = list(RECORD_FIELDS) + ([SPRINGS] if with_springs else [])
+        if r.legacy:
+            _warn_legacy(self.path)
+        r.open_arrays(names)
+        if r.damage:
+            raise IntegrityError(self.path, r.damage)
         data = np.empty((n, R_SIZE))
+        spr = np.zeros((0, 1))
         if n:
+            missing = r.check_presence(names, upto)
+            cols = {}
+            for name in names:
+                cols[name] = r.read_field(name, upto, missing)
+            if r.damage:
+                raise IntegrityError(self.path, r.damage)
             for k, name in enumerate(RECORD_FIELDS):
-                data[:, k] = g[name][:n]
-        if info.spec.record_springs and springs:
-            nspr = info.spec.params.n_sliders - 1
-            spr = np.asarray(g[SPRINGS][:n]) if n else np.zeros((0, nspr))
-        else:
-            spr = np.zeros((0, 1))
+                data[:, k] = cols[name][:n]
+            if with_springs:
+                spr = np.array(cols[SPRINGS][:n])
+        elif with_springs:
+            spr = np.zeros((0, info.spec.params.n_sliders - 1))
         meta = {"two_amp": info.spec.two_amp, "seed": info.spec.seed, "warmup": info.spec.warmup,
                 "half_cycles": n, "start_theta": 0.0, "run_id": run_id,
                 "complete": info.complete, "stored_half_cycles": info.spec.half_cycles,
@@ -362,13 +952,21 @@ class SweepStore:
         return HalfCycleRecords(data, spr, info.spec.params, meta)
 
     def load_state(self, run_id: str):
-        """The ``ChainState`` after the last committed half-cycle (None if nothing committed)."""
+        """The ``ChainState`` after the last committed half-cycle (None if nothing committed),
+        checked (checksum, at rest)."""
         from ..chain import ChainState
 
-        info = self.info(run_id)
-        if info.state_slot < 0:
+        r = self._run(run_id)
+        if r.info.state_slot < 0:
             return None
-        v = np.asarray(self._root[RUNS][run_id][STATE][info.state_slot])
+        r.open_arrays([STATE])
+        if r.damage:
+            raise IntegrityError(self.path, r.damage)
+        v, problem = r.read_slot(r.info.state_slot)
+        if problem is not None:
+            key = r._key(STATE, (r.info.state_slot, 0))
+            raise IntegrityError(self.path, [Damage(run_id, STATE, key, f"slot {r.info.state_slot} "
+                                                    f"(after {r.info.done} half-cycles): {problem}")])
         return ChainState(v[:-2].copy(), float(v[-2]), float(v[-1]))
 
     # ------------------------------------------------------------------ writing
@@ -379,34 +977,142 @@ class SweepStore:
     def prepare(self, spec: RunSpec) -> "RunWriter":
         """Create the run's group (or open the stored one, extending it if ``spec`` asks for
         more half-cycles) and return its writer. The stored ``chunk`` and ``record_springs``
-        win over ``spec``'s, except that springs cannot be added to a run stored without them."""
+        win over ``spec``'s, except that springs cannot be added to a run stored without them.
+
+        A stored run is checked in full first; if anything committed is damaged it is rewound to
+        its last verified resume point or re-created (a ``StoreWarning`` says which), and a
+        legacy run is sealed (see the module's Integrity section)."""
         self._require_writer()
-        runs = self._root[RUNS]
         rid = spec.run_id
-        attrs = self._run_attrs(rid)
-        if attrs is None or "done" not in attrs:
-            return self._create(runs, spec)
-        _remove_partials(self.path / RUNS / rid, deep=True)
-        stored = RunSpec.from_dict(attrs["spec"])
-        if stored.identity() != spec.identity():  # a hash collision or a hand-edited store
-            raise StoreError(f"run {rid!r} in the store has a different specification")
-        if spec.record_springs and not stored.record_springs:
-            raise StoreError(f"run {rid} ({spec.describe()}) is stored without spring lengths; "
-                             "rerun with --no-springs (record_springs=False) or use another store")
-        g = runs[rid]
+        d = self.path / RUNS / rid
+        if not d.is_dir():
+            return self._create(spec)
+        _remove_partials(d, deep=True)
+        r = _Run(self, rid).check("full")
+        if r.uninitialised:
+            return self._create(spec)
+        if r.info is not None:
+            stored = r.info.spec
+            if stored.identity() != spec.identity():  # a hash collision or a hand-edited store
+                raise StoreError(f"run {rid!r} in the store has a different specification")
+            if spec.record_springs and not stored.record_springs:
+                raise StoreError(f"run {rid} ({spec.describe()}) is stored without spring lengths; "
+                                 "rerun with --no-springs (record_springs=False) or use another store")
+        if r.damage or r.legacy:
+            r = self._fix(r, fallback_spec=spec)
+        stored = r.info.spec
+        g = r.group
         target = max(stored.half_cycles, spec.half_cycles)  # a stored run never shrinks
         self._resize(g, stored, target)  # also repairs an interrupted extension
         if target != stored.half_cycles:
             stored = stored.replace(half_cycles=target)
+            g[STATE].update_attributes({"run_id": rid, "spec": stored.to_dict()})
             g.update_attributes({"spec": stored.to_dict(),
-                            "complete": int(attrs["done"]) >= stored.total})
-        return RunWriter(g, _info_from_attrs(dict(g.attrs)))
+                                 "complete": r.info.done >= stored.total})
+        attrs = dict(g.attrs)
+        return RunWriter(self, g, _info_from_attrs(attrs), attrs[MANIFEST])
 
-    def _create(self, runs, spec: RunSpec) -> "RunWriter":
+    def repair(self) -> list["RepairAction"]:
+        """Check every run in full and fix what is damaged (rewind to the last verified resume
+        point, or re-create); seal legacy runs. Returns what was done per damaged/legacy run.
+        Recomputing the rewound runs is the caller's (``sweep --repair`` runs them again)."""
+        self._require_writer()
+        actions = []
+        for rid in self.run_ids():
+            _remove_partials(self.path / RUNS / rid, deep=True)
+            r = _Run(self, rid).check("full")
+            if r.uninitialised or (r.ok and not r.legacy):
+                continue
+            was_complete = r.info.complete if r.info is not None else True
+            damage = list(r.damage)
+            if r.spec is None:
+                actions.append(RepairAction(rid, damage, None, "cannot be repaired: its spec is "
+                                            "lost with its zarr.json (a run written before "
+                                            "manifests); rerun the sweep command that made it to "
+                                            "recompute it", None, False))
+                continue
+            fixed = self._fix(r, fallback_spec=r.spec, warn=False)
+            if not damage:
+                what = "sealed (manifest added to a run written before checksums)"
+            elif fixed.info.done == 0:
+                what = "re-created: recomputed from its start"
+            else:
+                what = f"rewound to its verified resume point after {fixed.info.done} half-cycles"
+            actions.append(RepairAction(rid, damage, fixed.info.spec, what, fixed.info.done,
+                                        was_complete and bool(damage)))
+        return actions
+
+    def _fix(self, r: _Run, fallback_spec: RunSpec, warn: bool = True) -> _Run:
+        """Rewind or re-create a damaged run; seal a sound legacy run. Returns the run reopened."""
+        rid = r.rid
+        if r.ok and r.legacy:
+            self._seal(r)
+            return _Run(self, rid).open()
+        spec = r.spec if r.spec is not None else fallback_spec
+        if r.info is not None:
+            spec = spec.replace(half_cycles=max(spec.half_cycles, r.info.spec.half_cycles))
+        point = None
+        if not r.structural and not r.legacy:
+            bad = r.first_bad_row if r.first_bad_row is not None else math.inf
+            cands = [(done_s, s) for s, done_s in r.resume_points.items()
+                     if _recorded(r.spec, done_s) <= bad]
+            if cands:
+                point = max(cands)
+        if point is None:
+            action = "re-creating the run: it is recomputed from its start"
+        else:
+            action = f"recomputing from its verified resume state after {point[0]} half-cycles"
+        if warn:
+            head = "; ".join(d.describe() for d in r.damage[:3])
+            more = f" (and {len(r.damage) - 3} more)" if len(r.damage) > 3 else ""
+            warnings.warn(f"store {str(self.path)!r}, run {rid}: {head}{more}; {action}",
+                          StoreWarning, stacklevel=3)
+        if point is None:
+            shutil.rmtree(self.path / RUNS / rid)
+            self._create(spec)
+        else:
+            self._rewind(r, *point)
+        return _Run(self, rid).open()
+
+    def _rewind(self, r: _Run, done: int, slot: int) -> None:
+        """Move the commit point back to ``done`` (resume slot ``slot``), in one attribute write."""
+        spec, C = r.spec, r.spec.chunk
+        rows = _recorded(spec, done)
+        nk = math.ceil(rows / C)
+        m = copy.deepcopy(r.manifest)
+        for name in r.field_names():
+            lst = m["chunks"][name][:nk]
+            if rows % C:   # the last chunk is only partly committed now: checksum its prefix
+                a = (nk - 1) * C
+                vals = np.asarray(r.arrays[name][a:rows])
+                lst[-1] = crc32c(vals) if vals.ndim == 1 else \
+                    [crc32c(vals[:, b[1]:b[2]]) for b in r._blocks(name)]
+            m["chunks"][name] = lst
+        m["rows"] = rows
+        m["count"] = _count_chunks(m["chunks"])
+        m["state"] = [m["state"][s] if s == slot else None for s in (0, 1)]
+        r.group.update_attributes({"done": done, "state_slot": slot, "complete": False, MANIFEST: m})
+
+    def _seal(self, r: _Run) -> None:
+        """Write the manifest of a legacy run from the checksums of its (checked) content."""
+        cols = r.arrays[SPRINGS].chunks[1] if SPRINGS in r.arrays else None
+        m = _empty_manifest(r.spec, cols, codec=None)
+        for name in r.field_names():
+            m["chunks"][name] = list(r.computed.get(name, []))
+        m["rows"] = r.recorded
+        m["count"] = _count_chunks(m["chunks"])
+        if r.info.state_slot >= 0:
+            m["state"][r.info.state_slot] = {"done": r.info.done,
+                                             "crc": r.state_crcs[r.info.state_slot]}
+        r.group[STATE].update_attributes({"run_id": r.rid, "spec": r.spec.to_dict()})
+        r.group.update_attributes({MANIFEST: m})
+
+    def _create(self, spec: RunSpec) -> "RunWriter":
         from .. import __version__
 
+        runs = self._root[RUNS]
         rid = spec.run_id
-        comp = _compressor()
+        comp = _compressors()
         base = {"run_id": rid, "spec": spec.to_dict(), "schema": SCHEMA, "protocol": PROTOCOL,
                 "fields": list(RECORD_FIELDS),
                 "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
@@ -416,15 +1122,18 @@ class SweepStore:
         for name in RECORD_FIELDS:
             g.create_array(name, shape=(H,), chunks=(C,), dtype="float64",
                            fill_value=math.nan, compressors=comp, overwrite=True)
+        cols = None
         if spec.record_springs:
-            cols = max(1, min(N - 1, _MAX_CHUNK_BYTES // (8 * C)))
+            cols = _springs_cols(N, C)
             g.create_array(SPRINGS, shape=(H, N - 1), chunks=(C, cols), dtype="float64",
                            fill_value=math.nan, compressors=comp, overwrite=True,
                            dimension_names=("half_cycle", "spring"))
         g.create_array(STATE, shape=(2, N + 2), chunks=(1, N + 2), dtype="float64",
-                       fill_value=math.nan, compressors=comp, overwrite=True)
-        g.update_attributes({"done": 0, "state_slot": -1, "complete": False})  # the run exists
-        return RunWriter(g, _info_from_attrs(dict(g.attrs)))
+                       fill_value=math.nan, compressors=comp, overwrite=True,
+                       attributes={"run_id": rid, "spec": spec.to_dict()})
+        m = _empty_manifest(spec, cols)
+        g.update_attributes({"done": 0, "state_slot": -1, "complete": False, MANIFEST: m})
+        return RunWriter(self, g, _info_from_attrs(dict(g.attrs)), m)
 
     @staticmethod
     def _resize(g, stored: RunSpec, H: int) -> None:
@@ -436,15 +1145,57 @@ class SweepStore:
             g[SPRINGS].resize((H, N - 1))
 
 
+def _sorted_infos(infos: list[RunInfo]) -> list[RunInfo]:
+    def key(i: RunInfo):
+        p = i.spec.params
+        return (p.solver, p.n_sliders, p.l0, p.tan_alpha, p.mu_d, p.mu_s, p.dt,
+                i.spec.two_amp, i.spec.seed, i.spec.warmup, i.run_id)
+
+    return sorted(infos, key=key)
+
+
+@dataclass
+class RunCheck:
+    """The result of checking one run (``SweepStore.verify``)."""
+
+    run_id: str
+    info: RunInfo | None
+    damage: list = field(default_factory=list)
+    legacy: bool = False
+    resume_points: dict = field(default_factory=dict)
+
+    @property
+    def ok(self) -> bool:
+        return not self.damage
+
+    @classmethod
+    def of(cls, r: _Run) -> "RunCheck":
+        return cls(r.rid, r.info, list(r.damage), r.legacy, dict(r.resume_points))
+
+
+@dataclass
+class RepairAction:
+    """What ``SweepStore.repair`` did to one run."""
+
+    run_id: str
+    damage: list
+    spec: RunSpec | None
+    action: str
+    done: int | None
+    recompute: bool     # the run was complete before the damage: run it to completion again
+
+
 class RunWriter:
     """Commits the segments of one run in order (see the module's commit protocol)."""
 
-    def __init__(self, group, info: RunInfo):
+    def __init__(self, store: SweepStore, group, info: RunInfo, manifest: dict):
+        self._store = store
         self._g = group
         self.run_id = info.run_id
         self.spec = info.spec
         self.done = info.done
         self.state_slot = info.state_slot
+        self._manifest = copy.deepcopy(manifest)
         self._fields = [group[name] for name in RECORD_FIELDS]
         self._springs = group[SPRINGS] if self.spec.record_springs else None
         self._state = group[STATE]
@@ -462,10 +1213,44 @@ class RunWriter:
         return next_segment(self.done, s.warmup, s.half_cycles, s.chunk)
 
     def resume_state(self) -> np.ndarray | None:
-        """The committed state vector (u, theta, offset), or None to start from the seed."""
+        """The committed state vector (u, theta, offset), or None to start from the seed; its
+        checksum is checked against the manifest (``IntegrityError`` if it changed)."""
         if self.state_slot < 0:
             return None
-        return np.asarray(self._state[self.state_slot])
+        v = np.asarray(self._state[self.state_slot])
+        entry = self._manifest["state"][self.state_slot]
+        if not entry or crc32c(v) != int(entry["crc"]):
+            key = self._state.metadata.encode_chunk_key((self.state_slot, 0))
+            raise IntegrityError(self._store.path, [Damage(
+                self.run_id, STATE, key, f"slot {self.state_slot} (after {self.done} half-cycles): "
+                "content differs from the manifest's checksum (the state was altered)")])
+        return v
+
+    def _update_chunk_crc(self, m: dict, name: str, i: int, vals: np.ndarray) -> None:
+        C = self.spec.chunk
+        k = i // C
+        lst = m["chunks"][name]
+        if vals.ndim == 1:
+            new = [crc32c(vals)]
+            old = [lst[k]] if i % C else None
+        else:
+            cols = self._springs.chunks[1]
+            blocks = range(math.ceil(vals.shape[1] / cols))
+            new = [crc32c(vals[:, j * cols:(j + 1) * cols]) for j in blocks]
+            old = lst[k] if i % C else None
+        if i % C == 0:
+            if len(lst) != k:
+                raise RuntimeError(f"run {self.run_id}: manifest of {name} lists {len(lst)} chunks "
+                                   f"before chunk {k}")
+            lst.append(new[0] if vals.ndim == 1 else new)
+        else:   # completing a partly committed chunk: extend its checksum
+            if len(lst) != k + 1:
+                raise RuntimeError(f"run {self.run_id}: manifest of {name} lacks chunk {k}")
+            if vals.ndim == 1:
+                lst[k] = crc32c(vals, old[0])
+            else:
+                cols = self._springs.chunks[1]
+                lst[k] = [crc32c(vals[:, j * cols:(j + 1) * cols], old[j]) for j in range(len(old))]
 
     def commit(self, start: int, n: int, rec, springs, state) -> bool:
         """Commit the segment [start, start + n). Returns False for a segment already committed
@@ -476,29 +1261,49 @@ class RunWriter:
         if start != self.done or n != n_exp:
             raise RuntimeError(f"run {self.run_id}: got segment [{start}, {start + n}), expected "
                                f"[{self.done}, {self.done + n_exp})")
+        m = copy.deepcopy(self._manifest)
         if recorded:
             i = start - self.spec.warmup
             rec = np.asarray(rec)
             if rec.shape != (n, R_SIZE):
                 raise RuntimeError(f"run {self.run_id}: records of shape {rec.shape}, expected "
                                    f"{(n, R_SIZE)}")
+            rec = rec.astype(np.float64, copy=False)
             for k, arr in enumerate(self._fields):
-                arr[i:i + n] = rec[:, k]
+                col = np.ascontiguousarray(rec[:, k])
+                arr[i:i + n] = col
+                self._update_chunk_crc(m, RECORD_FIELDS[k], i, col)
             if self._springs is not None:
-                self._springs[i:i + n] = springs
+                spr = np.ascontiguousarray(springs, dtype=np.float64)
+                self._springs[i:i + n] = spr
+                self._update_chunk_crc(m, SPRINGS, i, spr)
+            m["rows"] = i + n
+            m["count"] = _count_chunks(m["chunks"])
         slot = 1 if self.state_slot == 0 else 0
         state = np.asarray(state, dtype=np.float64)
         if state.shape != (self.spec.params.n_sliders + 2,) or not np.all(np.isfinite(state)):
             raise RuntimeError(f"run {self.run_id}: invalid resume state")
         self._state[slot] = state
+        m["state"][slot] = {"done": start + n, "crc": crc32c(state)}
         self._g.update_attributes({"done": start + n, "state_slot": slot,
-                              "complete": start + n >= self.total})
+                                   "complete": start + n >= self.total, MANIFEST: m})
+        self._manifest = m
         self.done = start + n
         self.state_slot = slot
         return True
 
 
 # ---------------------------------------------------------------------------- readers
+def check_writable_dir(path) -> None:
+    """Raise ``OSError`` unless a file can be created in the directory ``path`` (a real probe:
+    permissions, read-only file systems)."""
+    import tempfile
+
+    fd, tmp = tempfile.mkstemp(prefix=".slider-chain-probe-", dir=str(path))
+    os.close(fd)
+    os.unlink(tmp)
+
+
 def _as_store(store) -> tuple[SweepStore, bool]:
     if isinstance(store, SweepStore):
         return store, False
@@ -507,7 +1312,8 @@ def _as_store(store) -> tuple[SweepStore, bool]:
 
 def load_run(store, run_id: str, require_complete: bool = False, springs: bool = True,
              half_cycles: int | None = None) -> HalfCycleRecords:
-    """The committed records of ``run_id`` in ``store`` (a path or ``SweepStore``).
+    """The committed records of ``run_id`` in ``store`` (a path or ``SweepStore``), checked
+    chunk by chunk (``IntegrityError`` names the first damaged chunk).
 
     ``meta`` holds two_amp, seed, warmup, half_cycles (rows returned), run_id, complete and
     stored_half_cycles. ``half_cycles`` returns at most that many (the first ones; a stored run
@@ -525,7 +1331,7 @@ def load_run(store, run_id: str, require_complete: bool = False, springs: bool =
 
 
 def load_state(store, run_id: str):
-    """The ``ChainState`` after the last committed half-cycle of a run (None if none)."""
+    """The ``ChainState`` after the last committed half-cycle of a run (None if none), checked."""
     s, own = _as_store(store)
     try:
         return s.load_state(run_id)
@@ -535,10 +1341,21 @@ def load_state(store, run_id: str):
 
 
 def list_runs(store) -> list[RunInfo]:
-    """Every run of ``store`` with its spec (params, 2A, seed, ...) and completion."""
+    """Every run of ``store`` with its spec (params, 2A, seed, ...) and completion (structure
+    checked: ``IntegrityError`` on a run with unreadable metadata or a missing chunk)."""
     s, own = _as_store(store)
     try:
         return s.runs()
+    finally:
+        if own:
+            s.close()
+
+
+def verify_store(store) -> list[RunCheck]:
+    """``SweepStore.verify`` of a path or store: one ``RunCheck`` per run."""
+    s, own = _as_store(store)
+    try:
+        return s.verify()
     finally:
         if own:
             s.close()
@@ -558,21 +1375,33 @@ def select_runs(store, complete: bool | None = None, **criteria) -> list[RunInfo
     return out
 
 
-def format_runs(infos: list[RunInfo]) -> str:
-    """A text table of runs and their completion (``slider-chain sweep --list``)."""
+def _status(i: RunInfo) -> str:
+    return "complete" if i.complete else (f"{100 * i.fraction:5.1f}%" if i.done else "pending")
+
+
+def format_runs(infos: list) -> str:
+    """A text table of runs and their completion (``slider-chain sweep --list``); ``infos`` may
+    hold ``RunCheck`` objects, whose damaged runs show as DAMAGED."""
     if not infos:
         return "(no runs)"
     head = f"{'run id':<56} {'2A':>9} {'mu_s':>6} {'N':>5} {'l0':>8} {'seed':>5} {'warmup':>7} " \
            f"{'recorded':>19} status"
+    checks = [x if isinstance(x, RunCheck) else RunCheck(x.run_id, x) for x in infos]
+    known = [c for c in checks if c.info is not None]
     lines = [head]
-    for i in infos:
-        s = i.spec
-        status = "complete" if i.complete else (f"{100 * i.fraction:5.1f}%" if i.done else "pending")
+    for c in known:
+        i, s = c.info, c.info.spec
+        status = "DAMAGED" if not c.ok else _status(i) + (" (no manifest)" if c.legacy else "")
         lines.append(f"{i.run_id:<56} {s.two_amp:>9.6g} {s.params.mu_s:>6.4g} "
                      f"{s.params.n_sliders:>5d} {s.params.l0:>8.6g} {s.seed:>5d} {s.warmup:>7d} "
                      f"{i.recorded:>9d}/{s.half_cycles:<9d} {status}")
-    n_c = sum(i.complete for i in infos)
-    lines.append(f"{len(infos)} run(s), {n_c} complete")
+    for c in checks:
+        if c.info is None:
+            lines.append(f"{c.run_id:<56} {'?':>9} {'?':>6} {'?':>5} {'?':>8} {'?':>5} {'?':>7} "
+                         f"{'?':>19} DAMAGED")
+    n_c = sum(c.info.complete and c.ok for c in known)
+    n_d = sum(not c.ok for c in checks)
+    lines.append(f"{len(checks)} run(s), {n_c} complete" + (f", {n_d} DAMAGED" if n_d else ""))
     return "\n".join(lines)
 
 
@@ -582,5 +1411,14 @@ def _json_default(o):  # pragma: no cover - used by the CLI only
     raise TypeError(type(o).__name__)
 
 
-def runs_json(infos: list[RunInfo]) -> str:
-    return json.dumps([i.to_dict() for i in infos], default=_json_default)
+def runs_json(infos: list) -> str:
+    rows = []
+    for x in infos:
+        if isinstance(x, RunCheck):
+            d = x.info.to_dict() if x.info is not None else {"run_id": x.run_id}
+            d["damage"] = [dm.describe() for dm in x.damage]
+            d["legacy"] = x.legacy
+        else:
+            d = x.to_dict()
+        rows.append(d)
+    return json.dumps(rows, default=_json_default)
