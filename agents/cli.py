@@ -10,9 +10,78 @@ import argparse
 import json
 
 
+#: Keys of ``--set`` that are run settings of the hyperparameter file, not algorithm arguments.
+RUN_KEYS = ("n_envs", "n_timesteps", "policy", "normalize", "env_kwargs")
+
+
+def check_train_args(a) -> None:
+    """Every numeric flag, ``--set`` key and ``--env-kwargs`` key of ``train``, and its output
+    directory, checked before anything is built (one-line errors naming the flag)."""
+    import inspect
+
+    from slider_env.cli import check_int, check_output_dir, check_seed
+
+    if a.total_timesteps is not None:
+        check_int("--timesteps", a.total_timesteps, 1, 10**12)
+    if a.num_envs is not None:
+        check_int("--num-envs", a.num_envs, 1, 4096)
+    check_seed("--seed", a.seed)
+    check_int("--eval-freq", a.eval_freq, 0)
+    check_int("--eval-envs", a.eval_envs, 1, 4096)
+    check_int("--n-eval-episodes", a.n_eval_episodes, 1, 100_000)
+    if a.n_eval_episodes % a.eval_envs:
+        raise ValueError(f"--eval-envs ({a.eval_envs}) must divide --n-eval-episodes "
+                         f"({a.n_eval_episodes}) for a fixed order")
+    check_int("--checkpoint-freq", a.checkpoint_freq, 0)
+    check_int("--torch-threads", a.torch_threads, 1, 1024)
+    check_int("--verbose", a.verbose, 0, 2)
+    # --set KEY=VALUE: a run setting or an argument of the algorithm's constructor
+    import yaml
+    from stable_baselines3 import PPO, SAC
+
+    algo = {"ppo": PPO, "sac": SAC}[a.algo]
+    sig = inspect.signature(algo.__init__).parameters
+    # train() passes these itself (from their own flags): a --set of one would be a duplicate
+    own = ("self", "policy", "env", "seed", "device", "tensorboard_log", "verbose")
+    known = {k: v.default for k, v in sig.items() if k not in own and not k.startswith("_")}
+    for kv in a.overrides:
+        if "=" not in kv:
+            raise ValueError(f"--set expects KEY=VALUE, got {kv!r}")
+        k, v = kv.split("=", 1)
+        k = k.strip()
+        if k not in known and k not in RUN_KEYS:
+            raise ValueError(f"--set {k}: unknown hyperparameter of {a.algo.upper()} (known: "
+                             f"{', '.join(sorted(set(known) | set(RUN_KEYS)))})")
+        try:
+            val = yaml.safe_load(v)
+        except yaml.YAMLError as e:
+            raise ValueError(f"--set {k}: VALUE is not valid YAML ({' '.join(str(e).split())})") from None
+        if k in ("n_envs", "n_timesteps"):
+            check_int(f"--set {k}", val, 1)
+        default = known.get(k, inspect.Parameter.empty)
+        is_num = lambda x: isinstance(x, (int, float)) and not isinstance(x, bool)  # noqa: E731
+        if is_num(default) and not is_num(val) and not (
+                k in ("learning_rate", "clip_range") and isinstance(val, str) and val.startswith("lin_")):
+            raise ValueError(f"--set {k}: expected a number (default {default!r}), got {v.strip()!r}")
+        if isinstance(default, bool) and not isinstance(val, bool):
+            raise ValueError(f"--set {k}: expected true or false, got {v.strip()!r}")
+    # --env-kwargs: keyword arguments of the environment
+    if not isinstance(a.env_kwargs, dict):
+        raise ValueError(f"--env-kwargs must be a JSON object, got {a.env_kwargs!r}")
+    from slider_env.envs.slider_chain import SliderChainEnv
+
+    env_keys = {k for k, p in inspect.signature(SliderChainEnv.__init__).parameters.items()
+                if p.kind == p.KEYWORD_ONLY} - {"bank", "render_mode"} | {"max_episode_steps"}
+    bad = sorted(set(a.env_kwargs) - env_keys)
+    if bad:
+        raise ValueError(f"--env-kwargs: unknown key(s) {bad} (known: {', '.join(sorted(env_keys))})")
+    check_output_dir("--out", a.out or f"runs/{a.algo}_{a.task}_s{a.seed}")
+
+
 def _cmd_train(a) -> int:
     from .train import args_from_namespace, train
 
+    check_train_args(a)
     args = args_from_namespace(a)
     s = train(args)
     msg = {"out": args.out, "total_timesteps": s["total_timesteps"], "wall_s": round(s["wall_s"], 1),
@@ -28,10 +97,24 @@ def _cmd_evaluate(a) -> int:
 
     if a.curves:
         return _curves(a)
+    from slider_env.cli import check_int, check_output_dir
+
+    from .evaluate import check_policy_spec
+
     if not a.policy:
         raise ValueError("give at least one --policy (or --curves)")
-    if a.n_boot < 100:
-        raise ValueError(f"--n-boot must be >= 100, got {a.n_boot}")
+    check_int("--n-boot", a.n_boot, 100, 1_000_000)
+    if a.n_states is not None:
+        check_int("--n-states", a.n_states, 1)
+    check_int("--trace-index", a.trace_index, 0)
+    if a.n_states is not None and a.trace_index >= a.n_states:
+        raise ValueError(f"--trace-index must be < --n-states ({a.n_states}), got {a.trace_index}")
+    for spec in a.policy:
+        check_policy_spec(spec, "--policy")
+    if a.reference:
+        check_policy_spec(a.reference, "--reference")
+    if a.out:
+        check_output_dir("--out", a.out)
     res = evaluate(a.task, a.policy, out=a.out, n_states=a.n_states, trace_index=a.trace_index,
                    reference=a.reference or None, use_cache=not a.no_cache, progress=not a.quiet,
                    plots=not a.no_plots, n_boot=a.n_boot)
@@ -48,12 +131,14 @@ def _curves(a) -> int:
 
     from .evaluate import learning_curves, plot_learning_curves
 
+    from slider_env.cli import check_output_dir
+
+    check_output_dir("--out", a.out or ".")
     dirs = sorted({d for pat in a.curves for d in glob.glob(pat)})
     curves = learning_curves(dirs)
     if not curves:
         raise ValueError(f"no training runs (with eval/heat.npz) match {a.curves}")
     out = Path(a.out or ".")
-    out.mkdir(parents=True, exist_ok=True)
     name = f"learning_curves_{a.task}"
     plot_learning_curves(curves, str(out / f"{name}.png"), f"{a.task}: EvalCallback on the eval bank")
     (out / f"{name}.json").write_text(json.dumps(curves))

@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import glob
 import json
+import math
 import os
 import time
 from dataclasses import asdict
@@ -124,11 +125,73 @@ def run_env_kwargs(path: str) -> dict:
 
 
 # ---------------------------------------------------------------------------------- policy specs
+_SPEC_HELP = ("use fixed:<2A>, best-fixed[:<tol>], eq11[:<safety>], tension[:<gain>:<safety>], "
+              "per-state or PATH.zip (a glob pools seeds)")
+
+
+def _spec_number(full: str, text: str, what: str, low: float, low_open: bool, high: float | None = None,
+                 flag: str = "policy") -> float:
+    """A number of a policy spec in [low, high] ((low, high] with ``low_open``), else ValueError."""
+    try:
+        x = float(text)
+    except ValueError:
+        raise ValueError(f"{flag} {full!r}: {what} must be a number, got {text!r}") from None
+    ok = math.isfinite(x) and (x > low if low_open else x >= low) and (high is None or x <= high)
+    if not ok:
+        rng = f"{'>' if low_open else '>='} {low:g}" + ("" if high is None else f" and <= {high:g}")
+        raise ValueError(f"{flag} {full!r}: {what} must be a finite number {rng}, got {text!r}")
+    return x
+
+
+def _split_label(spec: str) -> tuple[str | None, str]:
+    if "=" in spec and not spec.startswith(("fixed:", "eq11:", "tension:", "best-fixed:")):
+        label, spec = spec.split("=", 1)
+        return label, spec
+    return None, spec
+
+
+def check_policy_spec(spec: str, flag: str = "policy") -> None:
+    """The syntax and numbers of a policy spec, checked without tuning, simulating or loading
+    anything (so that every ``--policy`` is checked before the first one runs)."""
+    if not isinstance(spec, str) or not spec.strip():
+        raise ValueError(f"{flag}: empty policy spec; {_SPEC_HELP}")
+    label, body = _split_label(spec)
+    if label is not None and not label.strip():
+        raise ValueError(f"{flag} {spec!r}: empty LABEL before '='")
+    if body.startswith("fixed:"):
+        _spec_number(spec, body.split(":", 1)[1], "2A", 0.0, False, flag=flag)
+    elif body == "best-fixed" or body.startswith("best-fixed:"):
+        if ":" in body:
+            tol = _spec_number(spec, body.split(":", 1)[1], "the success tolerance", 0.0, False, 1.0, flag)
+            if tol >= 1.0:
+                raise ValueError(f"{flag} {spec!r}: the success tolerance must be in [0, 1), got {tol:g}")
+    elif body == "eq11" or body.startswith("eq11:"):
+        if ":" in body:
+            _spec_number(spec, body.split(":", 1)[1], "the safety factor", 0.0, True, flag=flag)
+    elif body == "tension" or body.startswith("tension:"):
+        if ":" in body:
+            parts = body.split(":")
+            if len(parts) != 3:
+                raise ValueError(f"{flag} {spec!r}: expected tension:<gain>:<safety>")
+            _spec_number(spec, parts[1], "the gain", 0.0, False, flag=flag)
+            _spec_number(spec, parts[2], "the safety factor", 0.0, True, flag=flag)
+    elif body == "per-state":
+        pass
+    elif body.endswith(".zip"):
+        paths = glob.glob(body) if any(c in body for c in "*?[") else [body]
+        if not paths:
+            raise ValueError(f"{flag} {spec!r}: no model matches {body!r}")
+        for p in paths:
+            if not Path(p).is_file():
+                raise ValueError(f"{flag} {spec!r}: no such file {p!r}")
+    else:
+        raise ValueError(f"unknown policy {spec!r}: {_SPEC_HELP}")
+
+
 def parse_policy(spec: str, task: str, use_cache: bool = True, progress: bool = False) -> dict:
     """A policy spec -> {"label", "policies" (one per seed), "env_kwargs", "kind", "info"}."""
-    label = None
-    if "=" in spec and not spec.startswith(("fixed:", "eq11:", "tension:")):
-        label, spec = spec.split("=", 1)
+    check_policy_spec(spec)
+    label, spec = _split_label(spec)
     dec = B.ObservationDecoder.for_task(task)
     info: dict = {}
     if spec.startswith("fixed:"):
@@ -194,9 +257,8 @@ def parse_policy(spec: str, task: str, use_cache: bool = True, progress: bool = 
         algo = pols[0].name.upper()
         label = label or (f"{algo} ({len(paths)} seeds)" if len(paths) > 1 else f"{algo} {paths[0]}")
         return {"label": label, "policies": pols, "env_kwargs": kws[0], "kind": kind, "info": info, "spec": spec}
-    else:
-        raise ValueError(f"unknown policy {spec!r}: use fixed:<2A>, best-fixed[:<tol>], eq11[:<safety>], "
-                         "tension[:<gain>:<safety>], per-state or PATH.zip (a glob pools seeds)")
+    else:  # pragma: no cover - check_policy_spec refused it
+        raise ValueError(f"unknown policy {spec!r}: {_SPEC_HELP}")
     return {"label": label, "policies": pols, "env_kwargs": {}, "kind": kind, "info": info, "spec": spec}
 
 
@@ -348,6 +410,8 @@ def evaluate(task: str, specs: list[str], out: str | None = "agents/results", n_
     B.check_task(task)
     if not specs:
         raise ValueError("give at least one policy")
+    for spec in specs:  # every spec checked before the first one is tuned or run
+        check_policy_spec(spec)
     t0 = time.perf_counter()
     rows = []
     for spec in specs:

@@ -299,8 +299,9 @@ def train(args: Args) -> dict:
     raw = load_hyperparams(hp_file, env_id)
     raw.update(args.overrides)
     run, algo_kwargs = resolve_hyperparams(raw, args.algo)
-    num_envs = int(args.num_envs or run.get("n_envs", 8))
-    total = int(args.total_timesteps or run.get("n_timesteps", 100_000))
+    # "is None", not "or": an explicit 0 must be refused below, not replaced by the default
+    num_envs = int(args.num_envs if args.num_envs is not None else run.get("n_envs", 8))
+    total = int(args.total_timesteps if args.total_timesteps is not None else run.get("n_timesteps", 100_000))
     if num_envs < 1 or total < 1:
         raise ValueError(f"num_envs and total_timesteps must be >= 1, got {num_envs}, {total}")
     if args.n_eval_episodes % args.eval_envs:

@@ -46,7 +46,7 @@ def test_simulate_verlet_text_output():
     (["--two-amp", "0.007", "--tan-alpha", "0.6"], ["tan_alpha", "never stops"]),
     (["--two-amp", "0.007", "--n-sliders", "1"], ["n_sliders"]),
     (["--two-amp", "0.007", "--solver", "verlet", "--dt", "1.0"], ["dt"]),
-    (["--two-amp", "0.007", "--half-cycles", "-5"], ["half_cycles"]),
+    (["--two-amp", "0.007", "--half-cycles", "-5"], ["--half-cycles", ">= 1", "-5"]),
 ])
 def test_bad_input_exits_nonzero_with_message_and_no_traceback(args, words):
     r = run_cli("simulate", *args)

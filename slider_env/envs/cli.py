@@ -7,14 +7,15 @@ import time
 
 
 def _cmd_make_banks(a) -> int:
-    from ..cli import params_from_args
+    from ..cli import check_int, check_output_file, params_from_args
     from . import banks as B
 
     params = params_from_args(a)
     sizes = {"train": a.n_train, "eval": a.n_eval}
     for name, n in sizes.items():
-        B._check_count(f"--n-{name}", n)
-    B._check_count("--seed", a.seed, 0, 2**63 - 1)
+        check_int(f"--n-{name}", n, 1, 1_000_000)
+    check_int("--seed", a.seed, 0, 2**63 - 1)
+    check_output_file("--out", a.out, create_parent=True)
     t0 = time.perf_counter()
     banks = B.make_banks(params, sizes, a.seed, progress=None)
     B.save_banks(a.out, banks, params, a.seed)
@@ -68,19 +69,24 @@ def _load_sb3(path):
 def _cmd_render(a) -> int:
     import gymnasium as gym
 
+    import math
+
+    from ..cli import check_int, check_output_file, check_seed
     from .registration import register_envs
     from .render import write_animation
 
-    if a.episodes < 1:
-        raise ValueError(f"--episodes must be >= 1, got {a.episodes}")
-    if a.fps <= 0:
-        raise ValueError(f"--fps must be > 0, got {a.fps}")
+    check_int("--episodes", a.episodes, 1, 10_000)
+    if not (math.isfinite(a.fps) and 0 < a.fps <= 1000):
+        raise ValueError(f"--fps must be a number with 0 < fps <= 1000, got {a.fps}")
+    check_seed("--seed", a.seed)
+    if a.index is not None:
+        check_int("--index", a.index, 0)
+    check_output_file("--out", a.out, suffixes=(".gif", ".mp4"), create_parent=True)
     register_envs()
     env_id = {"unjam": "SliderChain-v0", "position": "SliderChainPosition-v0"}[a.task]
     kw = {}
     if a.max_steps is not None:
-        if a.max_steps < 1:
-            raise ValueError(f"--max-steps must be >= 1, got {a.max_steps}")
+        check_int("--max-steps", a.max_steps, 1, 1_000_000)
         kw["max_episode_steps"] = a.max_steps
     env = gym.make(env_id, render_mode="rgb_array", **kw)
     try:

@@ -54,19 +54,26 @@ def run_reproduction(mode: str = "quick", figures=FIGURES, out_dir="reproduction
     store are drawn, and the others are listed in REPRODUCTION.md as pending with their
     progress (for a long ``--full`` reproduction that is still under way, or was stopped).
     """
+    from ..cli import check_output_dir
+
     plan = build_plan(mode, figures)
     out = Path(out_dir)
     store_path = out / "store.zarr"
-    if not simulate and not store_path.exists():
-        raise ValueError(f"--draw-only needs an existing store, and {str(store_path)!r} does not exist: "
+    if not simulate and not (store_path / "zarr.json").is_file():
+        raise ValueError(f"--draw-only needs an existing store, and {str(store_path)!r} "
+                         f"{'is not a sweep store' if store_path.exists() else 'does not exist'}: "
                          "run the reproduction without --draw-only first")
-    out.mkdir(parents=True, exist_ok=True)
+    check_output_dir("--out", out)  # before any simulation: figures and the report go there
     runs = plan.all_runs()
     t0 = time.perf_counter()
     if simulate:
         run_sweep(Sweep(tuple(runs)), store_path, engine=engine, address=address, workers=workers,
                   progress=progress)
     cache = {}
+    # Reading checks the store: figure_status the structure of every run (IntegrityError if a
+    # run's metadata is unreadable or a committed chunk is missing), load_run every chunk it
+    # reads (codec and manifest checksums); either fails with one line naming store, run,
+    # field and chunk (after a simulation, run_sweep has already repaired what it found).
     with SweepStore(store_path, mode="r") as st:
         def load(spec):
             if spec.run_id not in cache:

@@ -3,9 +3,12 @@
     slider-chain sweep --store sweep.zarr --two-amp-range 0.0072:0.0080:0.0002 --mu-s 0.55,0.6 \\
         --seeds 1,2 --half-cycles 100000 --warmup 400 [--engine ray [--address auto]]
     slider-chain sweep --store sweep.zarr --list
+    slider-chain sweep --verify sweep.zarr        # check every chunk and resume state
+    slider-chain sweep --repair sweep.zarr        # recompute what is damaged
 
 Rerunning the same command resumes: complete runs are skipped, interrupted ones continue from
-their last committed chunk. A larger ``--half-cycles`` extends stored runs.
+their last committed chunk (after checking the run: a damaged run is recomputed from its last
+verified resume point or from its start). A larger ``--half-cycles`` extends stored runs.
 """
 
 from __future__ import annotations
@@ -13,6 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 
 from .grid import DEFAULT_CHUNK, Sweep, parse_values
 
@@ -32,7 +36,15 @@ machine; --address HOST:PORT the cluster whose head is there. slider-chain must 
 on every node; results stream back to this process, which alone writes the store, so the
 store need not be on a shared file system.
 
-exit status: 0 done, 2 bad arguments, 3 some runs failed (the others completed; rerun to retry).
+integrity: every stored chunk carries a CRC-32C (zarr's crc32c codec) and every run a manifest
+of its committed chunks and resume states. --verify STORE checks all of it and lists every
+damaged run and what is damaged (exit status 1 if anything is); --repair STORE recomputes
+damaged runs from their last verified resume point (or their start), and so does the next
+resume of their sweep. --list checks every run's metadata and the presence of its committed
+chunks and shows damaged runs as DAMAGED (exit status 2); only --verify reads every chunk.
+
+exit status: 0 done, 1 --verify found damage (or --repair could not repair everything),
+2 bad arguments or a damaged store read, 3 some runs failed (the others completed; rerun to retry).
 """
 
 
@@ -45,9 +57,16 @@ def register(subparsers) -> None:
                     "zarr store; rerunning the same command resumes where it stopped.",
         epilog=_EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--store", required=True, help="store directory (zarr; created if missing)")
+    p.add_argument("--store", help="store directory (zarr; created if missing)")
     p.add_argument("--list", action="store_true",
-                   help="list the runs of the store and their completion, run nothing")
+                   help="list the runs of the store and their completion (metadata and chunk "
+                        "presence checked: damaged runs show as DAMAGED), run nothing")
+    p.add_argument("--verify", metavar="STORE",
+                   help="check every chunk and resume state of every run of STORE, list what is "
+                        "damaged, run nothing (exit status 1 if anything is)")
+    p.add_argument("--repair", metavar="STORE",
+                   help="check STORE and recompute every damaged run from its last verified "
+                        "resume point or its start (runs that were complete are completed again)")
     p.add_argument("--json", action="store_true", help="print JSON (with --list, or a final report)")
     g = p.add_argument_group("grid")
     amp = g.add_mutually_exclusive_group()
@@ -91,32 +110,54 @@ def sweep_from_args(a) -> Sweep:
         raise ValueError("--two-amp-range must be START:STOP:STEP")
     two_amp = parse_values(a.two_amp if a.two_amp is not None else a.two_amp_range, float,
                            "--two-amp" if a.two_amp is not None else "--two-amp-range")
+    from ..cli import check_int, check_seed
+
+    seeds = parse_values(a.seeds, int, "--seeds")
+    for s in seeds:
+        check_seed("--seeds", s)
+    for flag, v, lo in (("--half-cycles", a.half_cycles, 1), ("--warmup", a.warmup, 0),
+                        ("--chunk", a.chunk, 1)):
+        check_int(flag, v, lo)
     return Sweep.grid(two_amp, mu_s=parse_values(a.mu_s, float, "--mu-s"),
                       n_sliders=parse_values(a.n_sliders, int, "--n-sliders"),
                       l0=parse_values(a.l0, float, "--l0"),
-                      seeds=parse_values(a.seeds, int, "--seeds"),
+                      seeds=seeds,
                       half_cycles=a.half_cycles, warmup=a.warmup, mu_d=a.mu_d,
                       tan_alpha=a.tan_alpha, solver=a.solver, dt=a.dt,
                       record_springs=not a.no_springs, chunk=a.chunk)
 
 
 def _cmd_sweep(a) -> int:
+    from ..cli import check_int, check_output_dir
     from .engines import SweepError, run_sweep
     from .store import StoreError, SweepStore, format_runs, runs_json
 
+    modes = [f for f, v in (("--store", a.store), ("--verify", a.verify), ("--repair", a.repair))
+             if v is not None]
+    if len(modes) != 1:
+        raise ValueError("give exactly one of --store STORE, --verify STORE or --repair STORE"
+                         + (f" (got {', '.join(modes)})" if modes else ""))
+    if a.workers is not None:
+        check_int("--workers", a.workers, 1)
+    if a.verify is not None:
+        return _cmd_verify(a)
+    if a.repair is not None:
+        return _cmd_repair(a)
     if a.list:
         with SweepStore(a.store, mode="r") as st:
-            infos = st.runs()
-        print(runs_json(infos) if a.json else format_runs(infos))
-        return 0
+            checks = st.verify(level="structure")   # metadata and chunk presence (no data read)
+        print(runs_json(checks) if a.json else format_runs(checks))
+        bad = [c for c in checks if not c.ok]
+        for c in bad:
+            print(f"slider-chain sweep: error: {c.damage[0].line(a.store)}"
+                  + (f" (and {len(c.damage) - 1} more)" if len(c.damage) > 1 else ""), file=sys.stderr)
+        return 2 if bad else 0
     sweep = sweep_from_args(a)
     if a.dry_run:
         known = {}
-        try:
+        if (Path(a.store) / "zarr.json").is_file():
             with SweepStore(a.store, mode="r") as st:
                 known = {i.run_id: i for i in st.runs()}
-        except StoreError:
-            pass
         for r in sweep:
             i = known.get(r.run_id)
             status = "new" if i is None else ("complete" if i.complete and
@@ -125,6 +166,7 @@ def _cmd_sweep(a) -> int:
             print(f"{r.run_id}  {status}")
         print(f"{len(sweep)} run(s), {sweep.total_half_cycles} half-cycles in all")
         return 0
+    check_output_dir("--store", a.store)
     try:
         report = run_sweep(sweep, a.store, engine=a.engine, address=a.address, workers=a.workers,
                            progress=False if a.quiet else None)
@@ -138,6 +180,64 @@ def _cmd_sweep(a) -> int:
     else:
         print(report.summary())
     return 0
+
+
+def _cmd_verify(a) -> int:
+    from .store import SweepStore
+
+    with SweepStore(a.verify, mode="r") as st:
+        checks = st.verify()
+    bad = [c for c in checks if not c.ok]
+    legacy = [c for c in checks if c.legacy]
+    if a.json:
+        print(json.dumps({"store": a.verify, "runs": len(checks),
+                          "damaged": {c.run_id: [d.describe() for d in c.damage] for c in bad},
+                          "legacy": [c.run_id for c in legacy]}))
+    else:
+        for c in bad:
+            print(f"DAMAGED {c.run_id}")
+            for d in c.damage:
+                print(f"  {d.describe()}")
+        if legacy:
+            print(f"{len(legacy)} run(s) written before checksums (no manifest): checked for "
+                  "missing, unreadable and non-finite chunks and for a resume state at rest only; "
+                  f"'slider-chain sweep --repair {a.verify}' seals them")
+        print(f"{len(checks)} run(s) checked in {a.verify}: "
+              + (f"{len(bad)} damaged" if bad else "no damage found"))
+    return 1 if bad else 0
+
+
+def _cmd_repair(a) -> int:
+    from .engines import SweepError, run_sweep
+    from .grid import Sweep
+    from .store import SweepStore
+
+    if not (Path(a.repair) / "zarr.json").is_file():
+        raise ValueError(f"--repair: no sweep store at {a.repair!r}")
+    with SweepStore(a.repair, mode="a") as st:
+        actions = st.repair()
+        todo = [x.spec for x in actions if x.recompute]
+        unrepaired = [x for x in actions if x.spec is None]
+        for x in actions:
+            head = "; ".join(d.describe() for d in x.damage[:3]) or "no manifest"
+            print(f"{x.run_id}: {head}: {x.action}")
+        report = None
+        if todo:
+            try:
+                report = run_sweep(Sweep(tuple(todo)), st, engine=a.engine, address=a.address,
+                                   workers=a.workers, progress=False if a.quiet else None)
+            except SweepError as e:
+                print(f"slider-chain sweep: {e}", file=sys.stderr)
+                return 3
+        checks = st.verify()
+    bad = [c for c in checks if not c.ok]
+    if report is not None:
+        print(f"recomputed {len(todo)} run(s): {report.summary()}")
+    print(f"{len(checks)} run(s) in {a.repair}: {len(actions)} repaired or sealed, "
+          + (f"{len(bad)} still damaged" if bad else "no damage left"))
+    for x in unrepaired:
+        print(f"slider-chain sweep: error: run {x.run_id}: {x.action}", file=sys.stderr)
+    return 1 if bad or unrepaired else 0
 
 
 def _report_dict(r) -> dict:
