@@ -1,0 +1,25 @@
+"""``slider-chain ARGV`` run in the test's own process (fast: no interpreter start-up, the
+numba kernels already loaded), with its stdout, stderr and exit status captured."""
+
+from __future__ import annotations
+
+import io
+import warnings
+from contextlib import redirect_stderr, redirect_stdout
+
+
+def run(argv) -> tuple[int, str, str]:
+    """(exit status, stdout, stderr) of ``slider_env.cli.main(argv)``; argparse's own errors
+    (SystemExit) give their exit status too."""
+    import slider_env.cli as c
+
+    # main() appends the optional subcommands to a module-level list on every call
+    c._EXTRA_COMMANDS.clear()
+    out, err = io.StringIO(), io.StringIO()
+    with redirect_stdout(out), redirect_stderr(err), warnings.catch_warnings():
+        warnings.simplefilter("always")
+        try:
+            rc = c.main([str(x) for x in argv])
+        except SystemExit as e:
+            rc = e.code if isinstance(e.code, int) else 2
+    return rc, out.getvalue(), err.getvalue()
