@@ -47,6 +47,11 @@ import numpy as np
 
 #: The tasks and their registered env ids.
 TASK_ENV_IDS = {"unjam": "SliderChain-v0", "position": "SliderChainPosition-v0"}
+#: The randomised tasks (issue 12: physical parameters drawn per episode, hidden; baselines in
+#: ``agents.random_baselines``) and their env ids; their env's own task name is the part after
+#: "random_" (``env_task``).
+RANDOM_TASK_ENV_IDS = {"random_unjam": "SliderChainRandom-v0", "random_position": "SliderChainRandomPosition-v0"}
+ALL_TASK_ENV_IDS = {**TASK_ENV_IDS, **RANDOM_TASK_ENV_IDS}
 
 #: Default grid of the fixed-amplitude searches: 2A from 0.0072 to 0.0146, step 2e-5 (371 values).
 #: Below 2A* = 0.007276 nothing creeps (an unjam episode is truncated after 200 half-cycles,
@@ -65,9 +70,18 @@ def register() -> None:
 
 
 def check_task(task: str) -> str:
-    if task not in TASK_ENV_IDS:
-        raise ValueError(f"task must be one of {tuple(TASK_ENV_IDS)}, got {task!r}")
+    if task not in ALL_TASK_ENV_IDS:
+        raise ValueError(f"task must be one of {tuple(ALL_TASK_ENV_IDS)}, got {task!r}")
     return task
+
+
+def env_task(task: str) -> str:
+    """The env's own task name ("unjam" | "position") of a task (v0 or randomised)."""
+    return check_task(task).removeprefix("random_")
+
+
+def is_random_task(task: str) -> bool:
+    return check_task(task) in RANDOM_TASK_ENV_IDS
 
 
 def make_env(task: str, **env_kwargs):
@@ -75,7 +89,7 @@ def make_env(task: str, **env_kwargs):
     import gymnasium as gym
 
     register()
-    return gym.make(TASK_ENV_IDS[check_task(task)], **env_kwargs)
+    return gym.make(ALL_TASK_ENV_IDS[check_task(task)], **env_kwargs)
 
 
 def cache_dir() -> Path:
@@ -378,7 +392,7 @@ class Episode:
 
 def is_success(task: str, terminated: bool, info: dict) -> bool:
     """unjam: terminated (x >= D); position: ``info["is_success"]`` (landed in the window)."""
-    return bool(info["is_success"]) if task == "position" else bool(terminated)
+    return bool(info["is_success"]) if env_task(task) == "position" else bool(terminated)
 
 
 def rollout(policy, env, task: str, bank: str, index: int, trace: bool = True) -> Episode:

@@ -35,11 +35,21 @@ def check_train_args(a) -> None:
     check_int("--checkpoint-freq", a.checkpoint_freq, 0)
     check_int("--torch-threads", a.torch_threads, 1, 1024)
     check_int("--verbose", a.verbose, 0, 2)
+    check_int("--eval-start", a.eval_start, 0, 10**7)
+    if a.stop_after is not None:
+        check_int("--stop-after", a.stop_after, 1, 10**12)
+        if not a.resume:
+            raise ValueError("--stop-after needs --resume (the stopped run continues from its checkpoint)")
+    if a.resume and a.checkpoint_freq < 1:
+        raise ValueError(f"--resume needs --checkpoint-freq >= 1, got {a.checkpoint_freq}")
+    if a.numba_threads is not None:
+        check_int("--numba-threads", a.numba_threads, 1, 1024)
     # --set KEY=VALUE: a run setting or an argument of the algorithm's constructor
     import yaml
-    from stable_baselines3 import PPO, SAC
 
-    algo = {"ppo": PPO, "sac": SAC}[a.algo]
+    from .train import algo_class
+
+    algo = algo_class(a.algo)
     sig = inspect.signature(algo.__init__).parameters
     # train() passes these itself (from their own flags): a --set of one would be a duplicate
     own = ("self", "policy", "env", "seed", "device", "tensorboard_log", "verbose")
@@ -68,9 +78,11 @@ def check_train_args(a) -> None:
     # --env-kwargs: keyword arguments of the environment
     if not isinstance(a.env_kwargs, dict):
         raise ValueError(f"--env-kwargs must be a JSON object, got {a.env_kwargs!r}")
+    from slider_env.envs.random_chain import RandomChainEnv
     from slider_env.envs.slider_chain import SliderChainEnv
 
-    env_keys = {k for k, p in inspect.signature(SliderChainEnv.__init__).parameters.items()
+    env_cls = RandomChainEnv if a.task.startswith("random_") else SliderChainEnv
+    env_keys = {k for k, p in inspect.signature(env_cls.__init__).parameters.items()
                 if p.kind == p.KEYWORD_ONLY} - {"bank", "render_mode"} | {"max_episode_steps"}
     bad = sorted(set(a.env_kwargs) - env_keys)
     if bad:
@@ -104,6 +116,10 @@ def _cmd_evaluate(a) -> int:
     if not a.policy:
         raise ValueError("give at least one --policy (or --curves)")
     check_int("--n-boot", a.n_boot, 100, 1_000_000)
+    if a.task.startswith("random_"):
+        return _evaluate_random(a)
+    if a.n_extrap is not None or a.workers is not None:
+        raise ValueError("--n-extrap and --workers are for the randomised tasks (--task random_unjam | random_position)")
     if a.n_states is not None:
         check_int("--n-states", a.n_states, 1)
     check_int("--trace-index", a.trace_index, 0)
@@ -118,6 +134,41 @@ def _cmd_evaluate(a) -> int:
     res = evaluate(a.task, a.policy, out=a.out, n_states=a.n_states, trace_index=a.trace_index,
                    reference=a.reference or None, use_cache=not a.no_cache, progress=not a.quiet,
                    plots=not a.no_plots, n_boot=a.n_boot)
+    print(res["table_markdown"])
+    if a.out:
+        print(f"\nwrote {a.out}/{a.task}_eval.json, {a.task}_table.md"
+              + ("" if a.no_plots else f", {a.task}_heat.png, {a.task}_traces.png"))
+    return 0
+
+
+def _evaluate_random(a) -> int:
+    from slider_env.cli import check_int, check_output_dir
+
+    from .evaluate_random import DEFAULT_SETS, check_random_spec, evaluate_random
+
+    if a.reference != "best-fixed":
+        raise ValueError("--reference is for the v0 tasks; the randomised tables give the gap closed between "
+                         "best-fixed and oracle")
+    if a.n_states is not None:
+        check_int("--n-states", a.n_states, 1, 512)
+    if a.n_extrap is not None:
+        check_int("--n-extrap", a.n_extrap, 0, 512)
+    if a.workers is not None:
+        check_int("--workers", a.workers, 1, 4096)
+    check_int("--trace-index", a.trace_index, 0)
+    if a.trace_index >= (a.n_states or DEFAULT_SETS["eval"]):
+        raise ValueError(f"--trace-index must be < the number of eval entries ({a.n_states or DEFAULT_SETS['eval']}), "
+                         f"got {a.trace_index}")
+    for spec in a.policy:
+        check_random_spec(spec, a.task, "--policy")
+    if a.out:
+        check_output_dir("--out", a.out)
+    sets = {"eval": a.n_states or DEFAULT_SETS["eval"], "extrap": DEFAULT_SETS["extrap"] if a.n_extrap is None else a.n_extrap}
+    if sets["extrap"] == 0:
+        del sets["extrap"]
+    res = evaluate_random(a.task, a.policy, out=a.out or None, sets=sets, trace_index=a.trace_index,
+                          use_cache=not a.no_cache, progress=not a.quiet, plots=not a.no_plots, n_boot=a.n_boot,
+                          workers=a.workers)
     print(res["table_markdown"])
     if a.out:
         print(f"\nwrote {a.out}/{a.task}_eval.json, {a.task}_table.md"
@@ -140,7 +191,9 @@ def _curves(a) -> int:
         raise ValueError(f"no training runs (with eval/heat.npz) match {a.curves}")
     out = Path(a.out or ".")
     name = f"learning_curves_{a.task}"
-    plot_learning_curves(curves, str(out / f"{name}.png"), f"{a.task}: EvalCallback on the eval bank")
+    title = (f"{a.task}: learning curves on eval entries 384-511 (monitoring only)" if a.task.startswith("random_")
+             else f"{a.task}: EvalCallback on the eval bank")
+    plot_learning_curves(curves, str(out / f"{name}.png"), title)
     (out / f"{name}.json").write_text(json.dumps(curves))
     for c in curves:
         print(f"{c['run']}: {c['timesteps'][-1]} steps, wall {c['wall_s'] or 0:.0f} s, last success "
@@ -150,6 +203,7 @@ def _curves(a) -> int:
 
 
 def register(sub) -> None:
+    from .grid import register as register_grid
     from .train import add_arguments
 
     p = sub.add_parser("train", help="train PPO or SAC (stable-baselines3) on a slider-chain task",
@@ -159,12 +213,19 @@ def register(sub) -> None:
 
     p = sub.add_parser("evaluate", help="evaluate policies on the held-out eval bank (fixed order)",
                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    p.add_argument("--task", default="unjam", choices=["unjam", "position"])
+    p.add_argument("--task", default="unjam", choices=["unjam", "position", "random_unjam", "random_position"])
     p.add_argument("--policy", action="append", default=[],
                    help="fixed:<2A> | best-fixed[:<tol>] | eq11[:<safety>] | tension[:<gain>:<safety>] | per-state | "
-                        "PATH.zip (a glob pools seeds); LABEL=SPEC sets the label; repeatable")
+                        "PATH.zip (a glob pools seeds); randomised tasks: fixed:<2A> | best-fixed[:<tol>] | "
+                        "oracle[:<c>] | eq11-true[:<safety>] | probe[:<first>:<safety>] | start-theta[:<k>:<safety>] | "
+                        "per-state | planner | PATH.zip; LABEL=SPEC sets the label; repeatable")
     p.add_argument("--out", default="agents/results", help="directory of the table, JSON and plots ('' for none)")
-    p.add_argument("--n-states", type=int, default=None, help="first n entries of the eval bank (default: all)")
+    p.add_argument("--n-states", type=int, default=None,
+                   help="first n entries of the eval bank (default: all; randomised tasks: 384)")
+    p.add_argument("--n-extrap", type=int, default=None,
+                   help="randomised tasks: first n entries of the extrap bank (default 512; 0: none)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="randomised tasks: processes for the searches and episodes (default $SLIDER_CHAIN_AGENT_WORKERS or 1)")
     p.add_argument("--trace-index", type=int, default=0, help="eval state of the trace plot")
     p.add_argument("--reference", default="best-fixed", help="spec of the reference row of the Δ heat column")
     p.add_argument("--n-boot", type=int, default=10_000, help="bootstrap resamples")
@@ -174,3 +235,5 @@ def register(sub) -> None:
     p.add_argument("--curves", action="append", default=[], metavar="GLOB",
                    help="instead: plot the EvalCallback learning curves of training run directories")
     p.set_defaults(func=_cmd_evaluate)
+
+    register_grid(sub)

@@ -83,33 +83,65 @@ def find_vecnormalize(model_path: str) -> str | None:
     return None
 
 
+def _algo_of(path: str) -> str | None:
+    """The algorithm of a saved model: its run.json's ``algo``, else "ppo_lstm" if the zip's
+    policy class is sb3-contrib's recurrent one, else None (try PPO, then SAC)."""
+    run = Path(path).with_name("run.json")
+    if run.is_file():
+        try:
+            return json.loads(run.read_text())["args"]["algo"]
+        except (ValueError, KeyError):
+            pass
+    import zipfile
+
+    try:
+        with zipfile.ZipFile(path) as z:
+            data = json.loads(z.read("data"))
+        if "recurrent" in str(data.get("policy_class", {}).get("__module__", "")):
+            return "ppo_lstm"
+    except (OSError, KeyError, ValueError, zipfile.BadZipFile):
+        pass
+    return None
+
+
 def load_sb3_policy(path: str, task: str | None = None, env_kwargs: dict | None = None) -> SB3Policy:
-    """Load a PPO/SAC ``.zip`` and the ``VecNormalize`` statistics saved with it."""
+    """Load a PPO/SAC/RecurrentPPO ``.zip`` and the ``VecNormalize`` statistics saved with it."""
     if not os.path.isfile(path):
         raise ValueError(f"no such model file {path!r}")
     import stable_baselines3 as sb3
     from stable_baselines3.common.vec_env import VecNormalize
 
+    algo = _algo_of(path)
+    if algo == "ppo_lstm":
+        from sb3_contrib import RecurrentPPO
+
+        candidates = [("RecurrentPPO", RecurrentPPO)]
+    elif algo in ("ppo", "sac"):
+        candidates = [(algo.upper(), getattr(sb3, algo.upper()))]
+    else:
+        candidates = [("PPO", sb3.PPO), ("SAC", sb3.SAC)]
     model, errors = None, []
-    for name in ("PPO", "SAC"):
+    for name, cls in candidates:
         try:
-            model = getattr(sb3, name).load(path, device="cpu")
+            model = cls.load(path, device="cpu")
             break
         except Exception as e:  # noqa: BLE001 - try the next algorithm
             errors.append(f"{name}: {type(e).__name__}: {e}")
     if model is None:
-        raise ValueError(f"{path!r} is not a loadable PPO/SAC model ({'; '.join(errors)})")
+        raise ValueError(f"{path!r} is not a loadable PPO/SAC/RecurrentPPO model ({'; '.join(errors)})")
     vn_path = find_vecnormalize(path)
     vn = None
     if vn_path is not None:
         from slider_env.sb3 import SB3VecEnv
+
+        from .train import _sb3_kwargs
 
         B.register()
         run = Path(path).with_name("run.json")
         kw = dict(env_kwargs or {})
         if task is None and run.is_file():
             task = json.loads(run.read_text())["args"]["task"]
-        dummy = SB3VecEnv(num_envs=1, task=task or "unjam", **kw)
+        dummy = SB3VecEnv(num_envs=1, **_sb3_kwargs(task or "unjam", kw))
         vn = VecNormalize.load(vn_path, dummy)
         vn.training = False
         vn.norm_reward = False
@@ -519,6 +551,7 @@ def learning_curves(run_dirs: list[str]) -> list[dict]:
         run = json.loads((Path(d) / "run.json").read_text()) if (Path(d) / "run.json").is_file() else {}
         out.append({"run": str(d), "algo": run.get("args", {}).get("algo", "?"),
                     "task": run.get("args", {}).get("task", "?"), "seed": run.get("args", {}).get("seed"),
+                    "observation": run.get("env_kwargs", {}).get("observation", "full"),
                     "wall_s": run.get("wall_s"), "timesteps": z["timesteps"].tolist(),
                     "mean_heat": z["heat"].mean(axis=1).tolist(), "success_rate": z["success"].mean(axis=1).tolist()})
     return out
@@ -532,10 +565,11 @@ def plot_learning_curves(curves: list[dict], path: str, title: str = "") -> None
     import matplotlib.pyplot as plt
 
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4))
-    groups = sorted({(c["algo"], c["task"]) for c in curves})
+    groups = sorted({(c["algo"], c["task"], c.get("observation", "full")) for c in curves})
     for c in curves:
-        col = f"C{groups.index((c['algo'], c['task']))}"
-        lab = f"{c['algo'].upper()} {c['task']} s{c['seed']}"
+        obs = c.get("observation", "full")
+        col = f"C{groups.index((c['algo'], c['task'], obs)) % 10}"
+        lab = f"{c['algo'].upper()} {c['task']}{' partial' if obs != 'full' else ''} s{c['seed']}"
         a1.plot(c["timesteps"], 100 * np.array(c["success_rate"]), color=col, alpha=0.8, label=lab)
         a2.plot(c["timesteps"], 1e3 * np.array(c["mean_heat"]), color=col, alpha=0.8, label=lab)
     a1.set_xlabel("training steps (half-cycles)")

@@ -1,0 +1,209 @@
+"""The training grid of the randomised tasks (issue 12): algorithm x task x observation x seed,
+one command, resumable, on ``slider_env.sweep.parallel.parallel_map`` (local pool or Ray).
+
+    slider-chain train-grid --out runs/random --workers 2                  # the whole grid
+    slider-chain train-grid --out runs/random --engine ray --address auto  # on a Ray cluster
+    slider-chain train-grid --out runs/random --list                       # status of every run
+
+Decisions, and why:
+
+* **The grid** (``GRID``): on ``random_unjam`` all four algorithm/observation combinations the
+  issue asks for (PPO and SAC on the full observation; on the partial one PPO, with the env's
+  own jump history as its stacked history, and sb3-contrib's RecurrentPPO); on
+  ``random_position`` PPO and SAC on the full observation. Seeds 1, 2, 3. Hyperparameters
+  ``agents/hyperparams/<algo>_<task>[_partial].yml`` (budgets and their reasons there).
+* **One run = one item = one core**: each run trains on a native vector env stepped on one
+  thread (``numba.set_num_threads(1)``, and ``NUMBA_NUM_THREADS=1`` is set for the workers) with
+  torch on one thread, so ``workers`` runs use ``workers`` cores; on this 2-core machine
+  ``--workers 2``. Items are ordered longest first (SAC before PPO) so that the pool's tail is
+  short.
+* **Resumable at any moment**: every run is ``agents.train.train`` with ``resume=True``
+  (checkpoints of model, optimiser, VecNormalize statistics, SAC's replay buffer and the
+  learning curve every ``CHECKPOINT_FREQ`` steps, swapped in atomically in ``<run>/resume``).
+  Stopping the command (Ctrl-C, a kill, a lost machine) loses at most the steps since each run's
+  last checkpoint; running the same command again skips the completed runs (``run.json`` with
+  ``"completed": true``) without starting a worker and continues the others. The pool's workers
+  die with the driver, so no orphan keeps training.
+* **Learning curves**: every ``EVAL_FREQ`` steps on entries 384-511 of the eval bank (128
+  episodes, fixed order, deterministic): monitoring only, never on the entries 0-383 on which
+  the results are reported (``agents.evaluate_random``), and the reported model is the final one.
+* **Models**: ``--models DIR`` copies each completed run's small files (model.zip,
+  vecnormalize.pkl, run.json, eval/*.npz) to ``DIR/<run name>/`` (the committed
+  ``agents/models/random_*``); the checkpoints, replay buffers and TensorBoard logs stay in
+  ``--out``.
+* **Cost**: ``grid.json`` in ``--out`` sums the wall time of every run over all its invocations
+  (``run.json``'s ``sessions``); one run is one core, so that sum is the grid's core-hours.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import time
+from pathlib import Path
+
+#: (task, algo, observation) of the grid.
+GRID = (
+    ("random_unjam", "sac", "full"),
+    ("random_position", "sac", "full"),
+    ("random_unjam", "ppo_lstm", "partial"),
+    ("random_unjam", "ppo", "full"),
+    ("random_unjam", "ppo", "partial"),
+    ("random_position", "ppo", "full"),
+)
+SEEDS = (1, 2, 3)
+EVAL_FREQ = 10_000
+EVAL_START = 384
+N_EVAL_EPISODES = 128
+CHECKPOINT_FREQ = 10_000
+
+
+def run_name(task: str, algo: str, observation: str, seed: int) -> str:
+    return f"{task}_{algo}_{observation}_s{seed}"
+
+
+def grid_items(out: str, seeds=SEEDS, only=(), timesteps: int | None = None, grid=GRID) -> list[dict]:
+    """The grid's runs as picklable dicts (``agents.train.Args`` fields), longest first."""
+    items = []
+    for task, algo, obs in grid:
+        for seed in seeds:
+            name = run_name(task, algo, obs, seed)
+            if only and not any(o in name for o in only):
+                continue
+            items.append({"name": name, "args": {
+                "algo": algo, "task": task, "observation": obs, "seed": int(seed), "out": str(Path(out) / name),
+                "total_timesteps": timesteps, "eval_freq": EVAL_FREQ, "eval_envs": 16,
+                "n_eval_episodes": N_EVAL_EPISODES, "eval_bank": "eval", "eval_start": EVAL_START,
+                "checkpoint_freq": CHECKPOINT_FREQ, "resume": True, "progress_bar": False, "torch_threads": 1,
+                "numba_threads": 1}})
+    return items
+
+
+def run_item(item: dict) -> dict:
+    """Worker body (top-level, picklable): train (or resume, or skip) one run of the grid."""
+    os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+    from .train import Args, train
+
+    t0 = time.perf_counter()
+    s = train(Args(**item["args"]))
+    return {"name": item["name"], "completed": bool(s.get("completed")), "skipped": bool(s.get("skipped")),
+            "num_timesteps": int(s.get("num_timesteps", 0)), "total_timesteps": int(s.get("total_timesteps", 0)),
+            "wall_s": float(s.get("wall_s", 0.0)), "this_invocation_s": time.perf_counter() - t0,
+            "last_eval": s.get("last_eval")}
+
+
+def status(items: list[dict]) -> list[dict]:
+    """Per run: "completed" | "partial (<steps> steps)" | "not started", with its wall time so far."""
+    from .train import is_complete, latest_checkpoint
+
+    rows = []
+    for it in items:
+        out = Path(it["args"]["out"])
+        if is_complete(out):
+            r = json.loads((out / "run.json").read_text())
+            rows.append({"name": it["name"], "status": "completed", "steps": r.get("num_timesteps"),
+                         "wall_s": r.get("wall_s", 0.0), "sessions": len(r.get("sessions", []))})
+            continue
+        ck = latest_checkpoint(out)
+        if ck is not None:
+            st = json.loads((ck / "state.json").read_text())
+            rows.append({"name": it["name"], "status": "partial", "steps": st["num_timesteps"],
+                         "wall_s": st.get("wall_s", 0.0), "sessions": len(st.get("sessions", []))})
+        else:
+            rows.append({"name": it["name"], "status": "not started", "steps": 0, "wall_s": 0.0, "sessions": 0})
+    return rows
+
+
+def copy_model(run_dir: str | Path, models_dir: str | Path) -> Path:
+    """Copy a completed run's small files to ``models_dir/<run name>/``."""
+    src, dst = Path(run_dir), Path(models_dir) / Path(run_dir).name
+    (dst / "eval").mkdir(parents=True, exist_ok=True)
+    for f in ("model.zip", "vecnormalize.pkl", "run.json"):
+        shutil.copy2(src / f, dst / f)
+    for f in (src / "eval").glob("*.npz"):
+        shutil.copy2(f, dst / "eval" / f.name)
+    return dst
+
+
+def run_grid(out: str, seeds=SEEDS, only=(), engine: str = "local", workers: int | None = 2,
+             address: str | None = None, models: str | None = None, timesteps: int | None = None,
+             progress: bool | None = None, log=print) -> dict:
+    """Run (or continue) every run of the grid not completed yet; returns the grid summary (also
+    written to ``<out>/grid.json``)."""
+    from slider_env.sweep.parallel import parallel_map
+
+    from .train import is_complete
+
+    items = grid_items(out, seeds, only, timesteps)
+    if not items:
+        raise ValueError(f"no run of the grid matches --only {list(only)}")
+    todo = [it for it in items if not is_complete(it["args"]["out"])]
+    log(f"grid: {len(items)} runs, {len(items) - len(todo)} completed, {len(todo)} to run "
+        f"(engine {engine}, workers {workers})")
+    Path(out).mkdir(parents=True, exist_ok=True)
+    os.environ["NUMBA_NUM_THREADS"] = "1"  # inherited by the spawned workers (one core per run)
+    t0 = time.perf_counter()
+
+    def on_result(i, r):
+        if hasattr(r, "message"):
+            log(f"  {todo[i]['name']}: FAILED {r.type}: {r.message}")
+            return
+        log(f"  {r['name']}: {'completed' if r['completed'] else 'stopped'} at {r['num_timesteps']} steps, "
+            f"{r['wall_s'] / 60:.1f} min in all ({r['this_invocation_s'] / 60:.1f} now)"
+            + (f", last eval success {100 * r['last_eval']['success_rate']:.1f} % heat "
+               f"{1e3 * r['last_eval']['mean_heat']:.3f}e-3" if r.get("last_eval") else ""))
+        if models and r["completed"]:
+            copy_model(todo[i]["args"]["out"], models)
+
+    results = parallel_map(run_item, todo, engine=engine, workers=workers, address=address, progress=progress,
+                           desc="training grid", unit="run", errors="return", on_result=on_result) if todo else []
+    if models:
+        for it in items:
+            if is_complete(it["args"]["out"]):
+                copy_model(it["args"]["out"], models)
+    rows = status(items)
+    summary = {"runs": rows, "n_completed": sum(r["status"] == "completed" for r in rows),
+               "n_runs": len(rows), "core_hours": sum(r["wall_s"] or 0.0 for r in rows) / 3600.0,
+               "this_invocation_wall_s": time.perf_counter() - t0, "engine": engine, "workers": workers,
+               "failed": [str(r) for r in results if hasattr(r, "message")]}
+    tmp = Path(out) / "grid.json.tmp"
+    tmp.write_text(json.dumps(summary, indent=2))
+    os.replace(tmp, Path(out) / "grid.json")
+    return summary
+
+
+def register(sub) -> None:
+    import argparse
+
+    p = sub.add_parser("train-grid", help="train (or continue) the whole grid of agents of the randomised tasks",
+                       formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+                       description=__doc__.splitlines()[0])
+    p.add_argument("--out", default="runs/random", help="directory of the runs (one subdirectory per run)")
+    p.add_argument("--seeds", type=int, nargs="+", default=list(SEEDS), help="seeds")
+    p.add_argument("--only", nargs="+", default=[], metavar="SUBSTRING",
+                   help="only the runs whose name contains one of these (e.g. random_unjam_ppo_full)")
+    p.add_argument("--engine", default="local", choices=["local", "ray"], help="local process pool or Ray")
+    p.add_argument("--workers", type=int, default=2, help="runs at once (one core each)")
+    p.add_argument("--address", default=None, help="Ray cluster address (engine ray; default: a private instance)")
+    p.add_argument("--models", default=None, help="copy each completed run's model files to this directory")
+    p.add_argument("--timesteps", type=int, default=None, help="override every run's budget (pilots)")
+    p.add_argument("--list", action="store_true", help="print the status of every run and exit")
+    p.set_defaults(func=_cmd)
+
+
+def _cmd(a) -> int:
+    if a.list:
+        rows = status(grid_items(a.out, a.seeds, a.only, a.timesteps))
+        for r in rows:
+            print(f"{r['name']:40s} {r['status']:12s} {r['steps']:>8} steps  {r['wall_s'] / 60:7.1f} min  "
+                  f"{r['sessions']} session(s)")
+        print(f"core-hours so far: {sum(r['wall_s'] for r in rows) / 3600:.2f}")
+        return 0
+    s = run_grid(a.out, a.seeds, a.only, a.engine, a.workers, a.address, a.models, a.timesteps)
+    print(f"grid: {s['n_completed']}/{s['n_runs']} runs completed, {s['core_hours']:.2f} core-hours in all; "
+          f"wrote {a.out}/grid.json")
+    if s["failed"]:
+        print("failed runs:\n  " + "\n  ".join(s["failed"]))
+        return 1
+    return 0
