@@ -32,6 +32,7 @@ from slider_env.physics.layout import RECORD_FIELDS
 from slider_env.sweep import (IntegrityError, StoreWarning, Sweep, SweepStore, iter_segments,
                               list_runs, load_run, load_state, run_sweep, run_to_store,
                               verify_store)
+from slider_env.simulate import simulate
 from slider_env.sweep.store import MANIFEST, STATE, crc32c
 
 from inprocess_cli import run as cli
@@ -291,14 +292,17 @@ def test_legacy_store_is_readable_with_one_warning_and_sealed_by_the_next_writer
     assert all(c.ok and c.legacy for c in verify_store(legacy))
     rc, out, _ = cli(["sweep", "--verify", legacy])
     assert rc == 0 and "2 run(s) written before checksums" in out
-    # the next writer (an extension to 200 half-cycles) seals the runs and extends them; the
-    # result equals a store written from scratch by this version
+    # the next writer (an extension to 200 half-cycles) seals the runs and extends them: the
+    # stored rows are kept and the new ones continue from the stored state with this version's
+    # solver (the legacy store was written by solver version 1, so a store written from
+    # scratch now differs from it in the last bits, then more: the dynamics is chaotic)
+    states = {i.run_id: load_state(legacy, i.run_id) for i in infos}
     run_sweep(small_sweep(), legacy, workers=1, progress=False)
-    fresh = tmp_path / "fresh.zarr"
-    run_sweep(small_sweep(), fresh, workers=1, progress=False)
-    for spec in small_sweep():
-        a, b = load_run(legacy, spec.run_id), load_run(fresh, spec.run_id)
-        assert np.array_equal(a.data, b.data) and np.array_equal(a.springs, b.springs)
+    for spec, old in zip(small_sweep(), recs):
+        a = load_run(legacy, spec.run_id)
+        assert np.array_equal(a.data[:120], old.data) and np.array_equal(a.springs[:120], old.springs)
+        cont = simulate(spec.params, spec.two_amp, 80, state=states[spec.run_id]).records
+        assert np.array_equal(a.data[120:], cont.data) and np.array_equal(a.springs[120:], cont.springs)
     checks = verify_store(legacy)
     assert all(c.ok and not c.legacy for c in checks)
     assert json.loads((legacy / "zarr.json").read_text())["attributes"]["slider_chain_store"]["version"] == 2
