@@ -138,7 +138,7 @@ def load_sb3_policy(path: str, task: str | None = None, env_kwargs: dict | None 
 
         B.register()
         run = Path(path).with_name("run.json")
-        kw = dict(env_kwargs or {})
+        kw = dict(run_env_kwargs(path) if env_kwargs is None else env_kwargs)  # default: what it was trained on
         if task is None and run.is_file():
             task = json.loads(run.read_text())["args"]["task"]
         dummy = SB3VecEnv(num_envs=1, **_sb3_kwargs(task or "unjam", kw))

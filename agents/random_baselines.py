@@ -178,7 +178,7 @@ class ContextObservationDecoder(B.ObservationDecoder):
         return y / np.maximum(1.0 - np.abs(y), 1e-12)
 
     def jump(self, obs) -> np.ndarray:
-        i = self.n if self.mode == "full" else self.history - 1
+        i = self.n + 1 if self.mode == "full" else self.history - 1  # full: T_0..T_{N-2}, theta, phase, jump
         y = obs[:, i].astype(np.float64)
         return y / np.maximum(1.0 - np.abs(y), 1e-12) * self.target_distance
 
