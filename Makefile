@@ -5,7 +5,7 @@ PIP    := $(PY) -m pip
 STAMP  := $(VENV)/.installed
 OUT    ?= demo_out
 
-.PHONY: setup demo test test-slow bench profile reproduce-full reproduce-report agents-train agents-evaluate clean-cache clean
+.PHONY: setup demo test test-slow bench profile reproduce-full reproduce-report agents-train agents-evaluate agents-random-train agents-random-evaluate clean-cache clean
 
 setup: $(STAMP)
 
@@ -73,6 +73,36 @@ agents-evaluate: setup
 	  --policy per-state --reference best-fixed:0.15
 	$(VENV)/bin/slider-chain evaluate --task unjam --curves "agents/models/*_unjam_s*" --out agents/results
 	$(VENV)/bin/slider-chain evaluate --task position --curves "agents/models/*_position_s*" --out agents/results
+
+# The agents of the randomised chains (issue 12): the whole grid (algorithm x task x observation x
+# seed, budgets in agents/hyperparams/*_random_*.yml), two runs at a time on one core each, through
+# the local pool (add ENGINE=ray [ADDRESS=auto] for a cluster). Resumable: stop it at any moment
+# and run it again; completed runs are skipped. Each completed run's model files are copied to
+# agents/models/<run>/.
+ENGINE ?= local
+ADDRESS ?=
+agents-random-train: setup
+	NUMBA_NUM_THREADS=1 $(VENV)/bin/slider-chain train-grid --out runs/random --workers 2 --engine $(ENGINE) \
+	  $(if $(ADDRESS),--address $(ADDRESS)) --models agents/models
+
+# The tables of agents/results/random_*_table.md (and the README): every baseline, ceiling and
+# learned policy on eval entries 0-383 and the 512 extrapolation entries; the searches run on two
+# processes and are cached; then the learning curves.
+agents-random-evaluate: setup
+	NUMBA_NUM_THREADS=1 $(VENV)/bin/slider-chain evaluate --task random_unjam --out agents/results --quiet --workers 2 \
+	  --policy best-fixed --policy oracle --policy eq11-true --policy probe --policy start-theta \
+	  --policy "PPO full=agents/models/random_unjam_ppo_full_s*/model.zip" \
+	  --policy "SAC full=agents/models/random_unjam_sac_full_s*/model.zip" \
+	  --policy "PPO partial=agents/models/random_unjam_ppo_partial_s*/model.zip" \
+	  --policy "RecurrentPPO partial=agents/models/random_unjam_ppo_lstm_partial_s*/model.zip" \
+	  --policy per-state --policy planner
+	NUMBA_NUM_THREADS=1 $(VENV)/bin/slider-chain evaluate --task random_position --out agents/results --quiet --workers 2 \
+	  --policy best-fixed --policy best-fixed:0.15 --policy oracle --policy eq11-true --policy probe --policy start-theta \
+	  --policy "PPO full=agents/models/random_position_ppo_full_s*/model.zip" \
+	  --policy "SAC full=agents/models/random_position_sac_full_s*/model.zip" \
+	  --policy per-state --policy planner
+	$(VENV)/bin/slider-chain evaluate --task random_unjam --curves "agents/models/random_unjam_*" --out agents/results
+	$(VENV)/bin/slider-chain evaluate --task random_position --curves "agents/models/random_position_*" --out agents/results
 
 # numba's on-disk cache does not notice edits of a jitted function's callees in other files:
 # clear it after changing a kernel.

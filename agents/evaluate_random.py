@@ -188,10 +188,13 @@ def parse_random_policy(spec: str, task: str, use_cache: bool = True, progress: 
         paths = sorted(glob.glob(spec)) if any(ch in spec for ch in "*?[") else [spec]
         if not paths:
             raise ValueError(f"no model matches {spec!r}")
-        kws = [E.run_env_kwargs(p) for p in paths]
+        # a model trained on a subset bank file (``agents.grid.subset_bank_file``: the shipped
+        # eval and extrap sets with fewer train pairs) is evaluated on the shipped file's sets,
+        # which are the same entries
+        kws = [{k: v for k, v in E.run_env_kwargs(p).items() if k != "bank_file"} for p in paths]
         if any(k != kws[0] for k in kws):
             raise ValueError(f"the models of {spec!r} were trained with different env kwargs")
-        fac, kw, kind = [{"kind": "sb3", "path": p} for p in paths], kws[0], "learned"
+        fac, kw, kind = [{"kind": "sb3", "path": p, "env_kwargs": kws[0]} for p in paths], kws[0], "learned"
         info = {"paths": paths, "env_kwargs": kws[0]}
         label = label or (f"{len(paths)} models {spec}" if len(paths) > 1 else paths[0])
     else:
@@ -213,7 +216,7 @@ def build_policy(fac: dict, task: str, env, sets: dict | None = None):
     if k == "planner":
         return R.SimulatorPlanner(task).bind(env)
     if k == "sb3":
-        return E.load_sb3_policy(fac["path"], task, E.run_env_kwargs(fac["path"]))
+        return E.load_sb3_policy(fac["path"], task, fac.get("env_kwargs", E.run_env_kwargs(fac["path"])))
     raise ValueError(f"unknown policy factory {fac!r}")
 
 

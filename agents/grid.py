@@ -43,6 +43,8 @@ import shutil
 import time
 from pathlib import Path
 
+import numpy as np
+
 #: (task, algo, observation) of the grid.
 GRID = (
     ("random_unjam", "sac", "full"),
@@ -53,6 +55,11 @@ GRID = (
     ("random_position", "ppo", "full"),
 )
 SEEDS = (1, 2, 3)
+#: The pairs experiment (``--pairs``): (task, algo, observation, training pairs) trained on the first
+#: n entries of the shipped train bank only (a bank file with that subset and the same eval and
+#: extrap sets, ``subset_bank_file``), to measure whether the number of training pairs matters.
+PAIRS_GRID = (("random_unjam", "ppo", "full", 512),)
+PAIRS_SEEDS = (1, 2)
 EVAL_FREQ = 10_000
 EVAL_START = 384
 N_EVAL_EPISODES = 128
@@ -63,20 +70,48 @@ def run_name(task: str, algo: str, observation: str, seed: int) -> str:
     return f"{task}_{algo}_{observation}_s{seed}"
 
 
-def grid_items(out: str, seeds=SEEDS, only=(), timesteps: int | None = None, grid=GRID) -> list[dict]:
-    """The grid's runs as picklable dicts (``agents.train.Args`` fields), longest first."""
+def subset_bank_file(n_train: int, path: str | Path) -> Path:
+    """A context bank file with the first ``n_train`` entries of the shipped train set and the
+    shipped eval and extrap sets (same ranges, so the env accepts it as ``bank_file``)."""
+    from slider_env.envs import context_banks as CB
+
+    path = Path(path)
+    banks, space, meta = CB.load_context_banks(CB.SHIPPED_PATH)
+    if not 1 <= n_train <= len(banks["train"]):
+        raise ValueError(f"n_train must be in 1..{len(banks['train'])}, got {n_train}")
+    if not path.is_file():
+        t = banks["train"]
+        sub = CB.ContextBank("train", *(np.asarray(getattr(t, k))[:n_train].copy() for k in CB._ARRAYS))
+        CB.save_context_banks(path, {"train": sub, "eval": banks["eval"], "extrap": banks["extrap"]}, space,
+                              meta["seed"])
+    return path
+
+
+def _item(out, name, task, algo, obs, seed, timesteps, env_kwargs=None) -> dict:
+    return {"name": name, "args": {
+        "algo": algo, "task": task, "observation": obs, "seed": int(seed), "out": str(Path(out) / name),
+        "total_timesteps": timesteps, "env_kwargs": dict(env_kwargs or {}), "eval_freq": EVAL_FREQ, "eval_envs": 16,
+        "n_eval_episodes": N_EVAL_EPISODES, "eval_bank": "eval", "eval_start": EVAL_START,
+        "checkpoint_freq": CHECKPOINT_FREQ, "resume": True, "progress_bar": False, "torch_threads": 1,
+        "numba_threads": 1}}
+
+
+def grid_items(out: str, seeds=SEEDS, only=(), timesteps: int | None = None, grid=GRID, pairs: bool = False) -> list[dict]:
+    """The grid's runs as picklable dicts (``agents.train.Args`` fields), longest first; with
+    ``pairs`` the runs of ``PAIRS_GRID`` (seeds ``PAIRS_SEEDS``) after them."""
     items = []
     for task, algo, obs in grid:
         for seed in seeds:
             name = run_name(task, algo, obs, seed)
-            if only and not any(o in name for o in only):
-                continue
-            items.append({"name": name, "args": {
-                "algo": algo, "task": task, "observation": obs, "seed": int(seed), "out": str(Path(out) / name),
-                "total_timesteps": timesteps, "eval_freq": EVAL_FREQ, "eval_envs": 16,
-                "n_eval_episodes": N_EVAL_EPISODES, "eval_bank": "eval", "eval_start": EVAL_START,
-                "checkpoint_freq": CHECKPOINT_FREQ, "resume": True, "progress_bar": False, "torch_threads": 1,
-                "numba_threads": 1}})
+            if not only or any(o in name for o in only):
+                items.append(_item(out, name, task, algo, obs, seed, timesteps))
+    if pairs:
+        for task, algo, obs, n in PAIRS_GRID:
+            for seed in PAIRS_SEEDS:
+                name = f"{task}_{algo}_{obs}_pairs{n}_s{seed}"
+                if not only or any(o in name for o in only):
+                    bank = str(Path(out) / "banks" / f"train{n}.npz")
+                    items.append(_item(out, name, task, algo, obs, seed, timesteps, {"bank_file": bank}))
     return items
 
 
@@ -128,16 +163,20 @@ def copy_model(run_dir: str | Path, models_dir: str | Path) -> Path:
 
 def run_grid(out: str, seeds=SEEDS, only=(), engine: str = "local", workers: int | None = 2,
              address: str | None = None, models: str | None = None, timesteps: int | None = None,
-             progress: bool | None = None, log=print) -> dict:
+             progress: bool | None = None, log=print, pairs: bool = False) -> dict:
     """Run (or continue) every run of the grid not completed yet; returns the grid summary (also
     written to ``<out>/grid.json``)."""
     from slider_env.sweep.parallel import parallel_map
 
     from .train import is_complete
 
-    items = grid_items(out, seeds, only, timesteps)
+    items = grid_items(out, seeds, only, timesteps, pairs=pairs)
     if not items:
         raise ValueError(f"no run of the grid matches --only {list(only)}")
+    for it in items:  # the pairs experiment's bank files, made once here (deterministic subsets)
+        bf = it["args"]["env_kwargs"].get("bank_file")
+        if bf:
+            subset_bank_file(int(Path(bf).stem.removeprefix("train")), bf)
     todo = [it for it in items if not is_complete(it["args"]["out"])]
     log(f"grid: {len(items)} runs, {len(items) - len(todo)} completed, {len(todo)} to run "
         f"(engine {engine}, workers {workers})")
@@ -188,19 +227,21 @@ def register(sub) -> None:
     p.add_argument("--address", default=None, help="Ray cluster address (engine ray; default: a private instance)")
     p.add_argument("--models", default=None, help="copy each completed run's model files to this directory")
     p.add_argument("--timesteps", type=int, default=None, help="override every run's budget (pilots)")
+    p.add_argument("--pairs", action="store_true",
+                   help="also the pairs experiment: PPO (full) on random_unjam trained on 512 training pairs only")
     p.add_argument("--list", action="store_true", help="print the status of every run and exit")
     p.set_defaults(func=_cmd)
 
 
 def _cmd(a) -> int:
     if a.list:
-        rows = status(grid_items(a.out, a.seeds, a.only, a.timesteps))
+        rows = status(grid_items(a.out, a.seeds, a.only, a.timesteps, pairs=a.pairs))
         for r in rows:
             print(f"{r['name']:40s} {r['status']:12s} {r['steps']:>8} steps  {r['wall_s'] / 60:7.1f} min  "
                   f"{r['sessions']} session(s)")
         print(f"core-hours so far: {sum(r['wall_s'] for r in rows) / 3600:.2f}")
         return 0
-    s = run_grid(a.out, a.seeds, a.only, a.engine, a.workers, a.address, a.models, a.timesteps)
+    s = run_grid(a.out, a.seeds, a.only, a.engine, a.workers, a.address, a.models, a.timesteps, pairs=a.pairs)
     print(f"grid: {s['n_completed']}/{s['n_runs']} runs completed, {s['core_hours']:.2f} core-hours in all; "
           f"wrote {a.out}/grid.json")
     if s["failed"]:
