@@ -100,7 +100,12 @@ def cache_dir() -> Path:
 
 
 def _key(*parts) -> str:
-    return hashlib.sha256(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()[:16]
+    """Cache key of a search: its parts and the exact solver's version (a search's episodes,
+    hence its result, change with the solver's arithmetic)."""
+    from slider_env.physics.layout import EXACT_SOLVER_VERSION
+
+    return hashlib.sha256(json.dumps(("solver", EXACT_SOLVER_VERSION) + tuple(parts), sort_keys=True,
+                                     default=str).encode()).hexdigest()[:16]
 
 
 # ---------------------------------------------------------------------------------- decoding
