@@ -279,3 +279,18 @@ def test_evaluate_checks_every_policy_before_running_any():
     with pytest.raises(ValueError, match="'eq11:-1'"):
         evaluate("unjam", ["best-fixed", "eq11:-1"], out=None)      # best-fixed would tune first
     assert time.perf_counter() - t0 < 5
+
+
+@pytest.mark.parametrize("actions", [[[0.5 + 1j], [0.0]], np.array([[0.5 + 0j], [0.1]]),
+                                     [["0.5"], ["0.1"]], np.array([[True], [False]]),
+                                     np.array([[0.5], [0.1]], dtype=object)])
+def test_vector_env_refuses_complex_string_and_bool_actions(actions):
+    """The native vector env applies the single env's rule to every row."""
+    import gymnasium as gym
+
+    venv = gym.make_vec("SliderChain-v0", num_envs=2)
+    venv.reset(seed=0)
+    with pytest.raises(ValueError, match="actions must be a real"):
+        venv.step(actions)
+    venv.step(np.zeros((2, 1), dtype=np.int64))      # integers are real numbers
+    venv.close()

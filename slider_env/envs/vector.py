@@ -264,9 +264,15 @@ class SliderChainVectorEnv(VectorEnv):
     def _check_actions(self, actions) -> np.ndarray:
         K = self.num_envs
         try:
-            a = np.asarray(actions, dtype=np.float64)
+            a = np.asarray(actions)
         except (TypeError, ValueError):
             raise ValueError(f"actions must be a real array of shape ({K}, 1)") from None
+        # complex, string, boolean and object actions are refused, as by the single env (numpy
+        # would silently drop an imaginary part or parse a string)
+        if a.dtype.kind not in "fiu":
+            raise ValueError(f"actions must be a real (float or integer) array of shape ({K}, 1), "
+                             f"got dtype {a.dtype}")
+        a = a.astype(np.float64)
         if a.shape == (K,):
             a = a[:, None]
         if a.shape != (K, 1):
