@@ -172,3 +172,23 @@ def test_damaged_pinned_state_is_regenerated(ccache, monkeypatch, damage):
     with pytest.warns(B.BankCacheWarning, match="context-state-"):
         u3, theta3, offset3 = CB.pinned_state(space, ctx, 3)[:3]
     assert np.array_equal(u, u3) and theta3 == theta and offset3 == offset
+
+
+@pytest.mark.parametrize("which", ["v0", "context"])
+def test_damaged_shipped_bank_is_one_clear_error(tmp_path, monkeypatch, which):
+    """A truncated shipped bank file is a ValueError naming the file and how to restore it (not
+    a zip traceback, and not a silent regeneration: the shipped banks are data)."""
+    from slider_env.envs import context_banks as CB
+    from slider_env.envs.context import ContextSpace
+
+    mod = B if which == "v0" else CB
+    data = mod.SHIPPED_PATH.read_bytes()
+    bad = tmp_path / mod.SHIPPED_PATH.name
+    bad.write_bytes(data[: len(data) // 2])
+    monkeypatch.setattr(mod, "SHIPPED_PATH", bad)
+    monkeypatch.setattr(mod, "_MEMORY", {})
+    with pytest.raises(ValueError, match=r"unreadable .*restore the shipped file"):
+        if which == "v0":
+            B.get_banks(ChainParams())
+        else:
+            CB.get_context_banks(ContextSpace())

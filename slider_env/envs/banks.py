@@ -347,15 +347,20 @@ def load_banks(path) -> tuple[dict, dict, dict]:
     path = Path(path)
     if not path.is_file():
         raise ValueError(f"bank file {str(path)!r} does not exist")
-    with np.load(path, allow_pickle=False) as z:
-        phys = json.loads(str(z["params"]))
-        meta = json.loads(str(z["meta"]))
-        banks = {}
-        for name in BANK_NAMES:
-            if f"{name}_u" not in z:
-                raise ValueError(f"bank file {str(path)!r} has no {name!r} bank")
-            banks[name] = _freeze(StartBank(name, *(np.array(z[f"{name}_{k}"]) for k in
-                                  ("u", "theta", "offset", "two_amp0", "entropy", "half_cycles"))))
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            phys = json.loads(str(z["params"]))
+            meta = json.loads(str(z["meta"]))
+            banks = {}
+            for name in BANK_NAMES:
+                if f"{name}_u" not in z:
+                    raise ValueError(f"bank file {str(path)!r} has no {name!r} bank")
+                banks[name] = _freeze(StartBank(name, *(np.array(z[f"{name}_{k}"]) for k in
+                                      ("u", "theta", "offset", "two_amp0", "entropy", "half_cycles"))))
+    except ValueError:
+        raise
+    except Exception as e:  # noqa: BLE001 - a damaged file: zip, zlib, CRC, JSON or key errors
+        raise ValueError(f"bank file {str(path)!r} is unreadable ({type(e).__name__}: {e})") from None
     return banks, phys, meta
 
 
@@ -415,7 +420,12 @@ def get_banks(params: ChainParams, path=None) -> dict:
             if not SHIPPED_PATH.is_file():
                 raise ValueError(f"the shipped bank file {str(SHIPPED_PATH)!r} is missing; "
                                  f"regenerate it with `{MAKE_COMMAND}`")
-            banks, phys, _ = load_banks(SHIPPED_PATH)
+            try:
+                banks, phys, _ = load_banks(SHIPPED_PATH)
+            except ValueError as e:
+                raise ValueError(f"{e}; restore the shipped file (`git checkout "
+                                 f"slider_env/data/banks.npz`; it is data of solver version 1) or "
+                                 f"make a new one with `{MAKE_COMMAND}`") from None
             if phys != physical_dict(params):
                 raise ValueError(f"the shipped bank file was made for {phys}; regenerate it with "
                                  f"`{MAKE_COMMAND}`")

@@ -281,18 +281,23 @@ def load_context_banks(path) -> tuple[dict, ContextSpace, dict]:
     path = Path(path)
     if not path.is_file():
         raise ValueError(f"context bank file {str(path)!r} does not exist")
-    with np.load(path, allow_pickle=False) as z:
-        if "space" not in z or "meta" not in z:
-            raise ValueError(f"{str(path)!r} is not a context bank file (no 'space'/'meta')")
-        space = ContextSpace.from_dict(json.loads(str(z["space"])))
-        meta = json.loads(str(z["meta"]))
-        banks = {}
-        for name in SET_NAMES:
-            if f"{name}_u" not in z:
-                if name in ("train", "eval"):
-                    raise ValueError(f"context bank file {str(path)!r} has no {name!r} set")
-                continue
-            banks[name] = _freeze(ContextBank(name, *(np.array(z[f"{name}_{k}"]) for k in _ARRAYS)))
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            if "space" not in z or "meta" not in z:
+                raise ValueError(f"{str(path)!r} is not a context bank file (no 'space'/'meta')")
+            space = ContextSpace.from_dict(json.loads(str(z["space"])))
+            meta = json.loads(str(z["meta"]))
+            banks = {}
+            for name in SET_NAMES:
+                if f"{name}_u" not in z:
+                    if name in ("train", "eval"):
+                        raise ValueError(f"context bank file {str(path)!r} has no {name!r} set")
+                    continue
+                banks[name] = _freeze(ContextBank(name, *(np.array(z[f"{name}_{k}"]) for k in _ARRAYS)))
+    except ValueError:
+        raise
+    except Exception as e:  # noqa: BLE001 - a damaged file: zip, zlib, CRC, JSON or key errors
+        raise ValueError(f"context bank file {str(path)!r} is unreadable ({type(e).__name__}: {e})") from None
     for name, b in banks.items():
         m = len(b)
         shapes = {"context": (m, 4), "u": (m, space.n_sliders), "offset": (m,), "two_amp0": (m,),
@@ -336,7 +341,12 @@ def get_context_banks(space: ContextSpace, path=None) -> dict:
     if space.is_default() and space.n_sliders == 30 and SHIPPED_PATH.is_file():
         key = ("shipped",)
         if key not in _MEMORY:
-            banks, sp, _ = load_context_banks(SHIPPED_PATH)
+            try:
+                banks, sp, _ = load_context_banks(SHIPPED_PATH)
+            except ValueError as e:
+                raise ValueError(f"{e}; restore the shipped file (`git checkout "
+                                 f"slider_env/data/context_banks.npz`) or make it again with "
+                                 f"`{MAKE_COMMAND}`") from None
             if sp != space:
                 raise ValueError(f"the shipped context bank file was made for {sp.to_dict()}; "
                                  f"regenerate it with `{MAKE_COMMAND}`")
