@@ -32,7 +32,9 @@ Decisions, and why:
   ``agents/models/random_*``); the checkpoints, replay buffers and TensorBoard logs stay in
   ``--out``.
 * **Cost**: ``grid.json`` in ``--out`` sums the wall time of every run over all its invocations
-  (``run.json``'s ``sessions``); one run is one core, so that sum is the grid's core-hours.
+  (``run.json``'s ``sessions``; one run holds one core, so that sum is the grid's core-hours when
+  nothing else shares the cores) and their CPU time (``process_time``: the core-hours actually
+  used, insensitive to other jobs slowing the runs down).
 """
 
 from __future__ import annotations
@@ -138,15 +140,18 @@ def status(items: list[dict]) -> list[dict]:
         if is_complete(out):
             r = json.loads((out / "run.json").read_text())
             rows.append({"name": it["name"], "status": "completed", "steps": r.get("num_timesteps"),
-                         "wall_s": r.get("wall_s", 0.0), "sessions": len(r.get("sessions", []))})
+                         "wall_s": r.get("wall_s", 0.0), "cpu_s": r.get("cpu_s", 0.0),
+                         "sessions": len(r.get("sessions", []))})
             continue
         ck = latest_checkpoint(out)
         if ck is not None:
             st = json.loads((ck / "state.json").read_text())
             rows.append({"name": it["name"], "status": "partial", "steps": st["num_timesteps"],
-                         "wall_s": st.get("wall_s", 0.0), "sessions": len(st.get("sessions", []))})
+                         "wall_s": st.get("wall_s", 0.0), "cpu_s": st.get("cpu_s", 0.0),
+                         "sessions": len(st.get("sessions", []))})
         else:
-            rows.append({"name": it["name"], "status": "not started", "steps": 0, "wall_s": 0.0, "sessions": 0})
+            rows.append({"name": it["name"], "status": "not started", "steps": 0, "wall_s": 0.0, "cpu_s": 0.0,
+                         "sessions": 0})
     return rows
 
 
@@ -204,6 +209,7 @@ def run_grid(out: str, seeds=SEEDS, only=(), engine: str = "local", workers: int
     rows = status(items)
     summary = {"runs": rows, "n_completed": sum(r["status"] == "completed" for r in rows),
                "n_runs": len(rows), "core_hours": sum(r["wall_s"] or 0.0 for r in rows) / 3600.0,
+               "cpu_core_hours": sum(r["cpu_s"] or 0.0 for r in rows) / 3600.0,
                "this_invocation_wall_s": time.perf_counter() - t0, "engine": engine, "workers": workers,
                "failed": [str(r) for r in results if hasattr(r, "message")]}
     tmp = Path(out) / "grid.json.tmp"
@@ -239,11 +245,12 @@ def _cmd(a) -> int:
         for r in rows:
             print(f"{r['name']:40s} {r['status']:12s} {r['steps']:>8} steps  {r['wall_s'] / 60:7.1f} min  "
                   f"{r['sessions']} session(s)")
-        print(f"core-hours so far: {sum(r['wall_s'] for r in rows) / 3600:.2f}")
+        print(f"so far: {sum(r['wall_s'] for r in rows) / 3600:.2f} run-hours of wall time (one core each), "
+              f"{sum(r['cpu_s'] for r in rows) / 3600:.2f} CPU core-hours")
         return 0
     s = run_grid(a.out, a.seeds, a.only, a.engine, a.workers, a.address, a.models, a.timesteps, pairs=a.pairs)
-    print(f"grid: {s['n_completed']}/{s['n_runs']} runs completed, {s['core_hours']:.2f} core-hours in all; "
-          f"wrote {a.out}/grid.json")
+    print(f"grid: {s['n_completed']}/{s['n_runs']} runs completed, {s['core_hours']:.2f} run-hours of wall time "
+          f"(one core each), {s['cpu_core_hours']:.2f} CPU core-hours in all; wrote {a.out}/grid.json")
     if s["failed"]:
         print("failed runs:\n  " + "\n  ".join(s["failed"]))
         return 1

@@ -62,8 +62,9 @@ entries' fingerprint, the grid and the env kwargs) run their episodes on
 ``slider_env.sweep.parallel.parallel_map`` (chunks of states; ``workers`` processes, default
 ``$SLIDER_CHAIN_AGENT_WORKERS`` or 1), in a fixed order, so the results do not depend on the
 number of workers. Tuning uses only the first ``TRAIN_SUBSET`` = 512 entries of the train bank
-(4096 would cost 8x more for a choice of one or two numbers whose sampling error on 512 states is
-already below the grid step); evaluation uses the held-out sets (``agents.evaluate_random``).
+(best fixed amplitude, oracle c; 4096 would cost 8x more for one number whose sampling error on
+512 states is already below the grid step), the rules' 2-D grids the first ``RULE_SUBSET`` = 256;
+evaluation uses the held-out sets (``agents.evaluate_random``).
 """
 
 from __future__ import annotations
@@ -92,15 +93,24 @@ PROBE_GROWTH = 1.15
 FIXED_GRID = {"random_unjam": tuple(round(0.0100 + 1e-4 * i, 7) for i in range(101)),      # 0.0100-0.0200
               "random_position": tuple(round(0.0040 + 1.5e-4 * i, 7) for i in range(121))}  # 0.0040-0.0220
 FIXED_REFINE_STEP = 1e-5
-#: Multiples r of 2A* (oracle c, per-state bound; coarse, the bound refined around each state's best):
+#: Multiples r of 2A* of the context oracle's c (step 0.005, no refinement: c is one number):
 REL_GRID = {"random_unjam": tuple(round(1.10 + 0.005 * i, 4) for i in range(121)),          # 1.10-1.70
             "random_position": tuple(round(1.04 + 0.005 * i, 4) for i in range(153))}      # 1.04-1.80
+#: ... and of the per-state bound (coarse, step 0.01, then step ``REL_REFINE_STEP`` over +-0.01
+#: around each state's best: 2A to ~4e-6, finer than the 2-3 % spread of the thresholds):
+PER_STATE_GRID = {"random_unjam": tuple(round(1.10 + 0.01 * i, 4) for i in range(61)),     # 1.10-1.70
+                  "random_position": tuple(round(1.04 + 0.01 * i, 4) for i in range(77))}  # 1.04-1.80
 REL_REFINE_STEP = 0.0005
 SAFETY_GRID = tuple(round(0.70 + 0.02 * i, 3) for i in range(36))                          # 0.70-1.40
-PROBE_FIRST_GRID = {"random_unjam": tuple(round(0.0060 + 0.0005 * i, 5) for i in range(17)),  # swings 0.006-0.014
-                    "random_position": tuple(round(0.0040 + 0.0005 * i, 5) for i in range(13))}  # 0.004-0.010
-PROBE_SAFETY_GRID = tuple(round(0.6 + 0.1 * i, 2) for i in range(9))                         # 0.6-1.4
-THETA_K_GRID = (0.98, 1.0, 1.02, 1.04)
+#: The probing rule's first swing |d theta| (it cannot be smaller than |theta_0|) and safety:
+PROBE_FIRST_GRID = {"random_unjam": tuple(round(0.0060 + 0.001 * i, 5) for i in range(9)),   # 0.006-0.014
+                    "random_position": tuple(round(0.0040 + 0.00075 * i, 5) for i in range(9))}  # 0.004-0.010
+PROBE_SAFETY_GRID = (0.6, 0.8, 1.0, 1.2, 1.4)
+THETA_K_GRID = (0.98, 1.0, 1.02)
+THETA_SAFETY_GRID = (0.6, 0.8, 0.9, 1.0, 1.1, 1.2, 1.4)
+#: Training entries of the rules' tuning (the first ones of the train bank; fewer than
+#: ``TRAIN_SUBSET``: their grids are 2-D and the episodes longer).
+RULE_SUBSET = 256
 
 
 def check_random_task(task: str) -> str:
@@ -632,12 +642,12 @@ def tune_oracle(task: str, n_train: int | None = None, success_tol: float = 0.0,
 
 def per_state_bound(task: str, bank: str, indices: Sequence[int], workers=None, use_cache: bool = True,
                     progress: bool = False) -> dict:
-    """(e) The per-state best fixed amplitude of each state: ``REL_GRID`` x the state's 2A*, then
+    """(e) The per-state best fixed amplitude of each state: ``PER_STATE_GRID`` x the state's 2A*, then
     a grid of step ``REL_REFINE_STEP`` over +-1 coarse step around each state's best (the best of
     both by ``select_best`` on that state's row). Returns per_state_choice's dict (+ grids)."""
     check_random_task(task)
     idx, tac, _, _ = bank_info(task, bank, indices)
-    rel = np.array(REL_GRID[task])
+    rel = np.array(PER_STATE_GRID[task])
     tab = amplitude_table(task, bank, idx, tac[:, None] * rel[None, :], workers=workers, use_cache=use_cache,
                           progress=progress, label="per-state")
     best = [B.select_best(rel, tab["success"][k], tab["heat"][k]) for k in range(len(idx))]
@@ -724,7 +734,7 @@ def rule_table(task: str, specs: list, env_kwargs: dict | None = None, n_train: 
     from slider_env.sweep.parallel import parallel_map
 
     env_kwargs = dict(env_kwargs or {})
-    idx, _, _, fp = bank_info(task, "train", _train_indices(n_train), env_kwargs)
+    idx, _, _, fp = bank_info(task, "train", list(range(RULE_SUBSET if n_train is None else int(n_train))), env_kwargs)
     key = B._key(task, fp, specs, env_kwargs, "v1")
     path = B.cache_dir() / f"rrules_{task}_{label}_{key}.npz"
     if use_cache and path.exists():
@@ -773,6 +783,6 @@ def tune_probe(task: str, n_train=None, workers=None, use_cache=True, progress=F
 
 def tune_start_theta(task: str, n_train=None, workers=None, use_cache=True, progress=False) -> RandomSearch:
     C = train_C(task, n_train)
-    specs = [{"rule": "start-theta", "safety": s, "k": k, "C": C} for k in THETA_K_GRID for s in PROBE_SAFETY_GRID]
+    specs = [{"rule": "start-theta", "safety": s, "k": k, "C": C} for k in THETA_K_GRID for s in THETA_SAFETY_GRID]
     tab = rule_table(task, specs, {"observation": "partial"}, n_train, workers, use_cache, progress, "start-theta")
     return _select(task, "start-theta", specs, tab, range(len(specs)), {"C": C})

@@ -413,14 +413,14 @@ def _resume_callbacks():
         ``resume`` (or ``resume.old`` during the swap)."""
 
         def __init__(self, out: Path, freq: int, curve=None, wall_before: float = 0.0, sessions=None,
-                     stop_after: int | None = None):
+                     stop_after: int | None = None, cpu_before: float = 0.0):
             super().__init__()
             self.out, self.freq, self.curve = Path(out), int(freq), curve
             self.stop_after = stop_after
             self.stopping = False
-            self.wall_before = wall_before
+            self.wall_before, self.cpu_before = wall_before, cpu_before
             self.sessions = list(sessions or [])
-            self.t0 = time.perf_counter()
+            self.t0, self.c0 = time.perf_counter(), time.process_time()
             self._last = None
 
         def _on_training_start(self) -> None:
@@ -441,9 +441,14 @@ def _resume_callbacks():
         def wall(self) -> float:
             return self.wall_before + time.perf_counter() - self.t0
 
+        def cpu(self) -> float:
+            """CPU time of this process over all invocations (a run is one core: numba and torch
+            on one thread each), insensitive to other jobs sharing the cores."""
+            return self.cpu_before + time.process_time() - self.c0
+
         def session(self) -> dict:
             return {"start_steps": int(self.start_steps), "end_steps": int(self.num_timesteps),
-                    "wall_s": time.perf_counter() - self.t0}
+                    "wall_s": time.perf_counter() - self.t0, "cpu_s": time.process_time() - self.c0}
 
         def save(self) -> None:
             tmp, cur, old = self.out / "resume.tmp", self.out / "resume", self.out / "resume.old"
@@ -456,7 +461,7 @@ def _resume_callbacks():
                 vn.save(str(tmp / "vecnormalize.pkl"))
             if hasattr(self.model, "replay_buffer") and self.model.replay_buffer is not None:
                 self.model.save_replay_buffer(tmp / "replay_buffer.pkl")
-            state = {"num_timesteps": int(self.num_timesteps), "wall_s": self.wall(),
+            state = {"num_timesteps": int(self.num_timesteps), "wall_s": self.wall(), "cpu_s": self.cpu(),
                      "sessions": self.sessions + [self.session()],
                      "curve": self.curve.history if self.curve is not None else None}
             (tmp / "state.json").write_text(json.dumps(state))
@@ -582,7 +587,7 @@ def train(args: Args) -> dict:
                 curve.save()  # drop evaluations made after the checkpoint by the stopped invocation
             callbacks.append(curve)
         resume_cb = ResumeCallback(out, args.checkpoint_freq, curve, float(state.get("wall_s", 0.0)),
-                                   state.get("sessions"), args.stop_after)
+                                   state.get("sessions"), args.stop_after, float(state.get("cpu_s", 0.0)))
         callbacks.append(resume_cb)
     else:
         HeatEvalCallback, SaveVecNormalizeCallback = _callbacks()
@@ -616,6 +621,7 @@ def train(args: Args) -> dict:
     }
     if args.resume:
         summary["wall_s"] = resume_cb.wall()
+        summary["cpu_s"] = resume_cb.cpu()
         summary["sessions"] = resume_cb.sessions + [resume_cb.session()]
         summary["resumed_from"] = done_steps
         summary["steps_per_s"] = model.num_timesteps / max(summary["wall_s"], 1e-9)

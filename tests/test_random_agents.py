@@ -130,6 +130,7 @@ def test_probing_rule_probes_then_inverts_eq11():
 def test_searches_select_on_their_tables(monkeypatch):
     task = "random_unjam"
     monkeypatch.setattr(R, "TRAIN_SUBSET", 4)
+    monkeypatch.setattr(R, "RULE_SUBSET", 4)
     monkeypatch.setitem(R.FIXED_GRID, task, (0.0110, 0.0130, 0.0150))
     monkeypatch.setattr(R, "FIXED_REFINE_STEP", 1e-3)
     res = R.best_fixed(task)
@@ -147,6 +148,8 @@ def test_searches_select_on_their_tables(monkeypatch):
     monkeypatch.setattr(R, "SAFETY_GRID", (0.8, 1.2))
     eq = R.tune_eq11_true(task)
     assert eq.extra["spec"]["safety"] in (0.8, 1.2) and eq.n_states == 4
+    j = int(eq.best)
+    assert eq.success_rate[j] == max(eq.success_rate)
     monkeypatch.setitem(R.PROBE_FIRST_GRID, task, (0.007, 0.011))
     monkeypatch.setattr(R, "PROBE_SAFETY_GRID", (1.0,))
     pr = R.tune_probe(task)
@@ -156,7 +159,7 @@ def test_searches_select_on_their_tables(monkeypatch):
 
 @pytest.mark.parametrize("task", R.RANDOM_TASKS)
 def test_per_state_bound_and_planner_on_two_states(task, monkeypatch):
-    monkeypatch.setitem(R.REL_GRID, task, tuple(np.round(np.arange(1.10, 1.61, 0.05), 4)))
+    monkeypatch.setitem(R.PER_STATE_GRID, task, tuple(np.round(np.arange(1.10, 1.61, 0.05), 4)))
     monkeypatch.setattr(R, "REL_REFINE_STEP", 0.01)
     ch = R.per_state_bound(task, "eval", [0, 1])
     assert len(ch["two_amp"]) == 2 and (all(ch["success"]) or task == "random_position")
