@@ -61,8 +61,11 @@ def register(sub) -> None:
 
 
 def _cmd(a) -> int:
-    if a.timesteps < 1:
-        raise ValueError(f"--timesteps must be >= 1, got {a.timesteps}")
+    from .cli import check_int, check_output_dir
+
+    check_int("--timesteps", a.timesteps, 1)
+    check_int("--eval-states", a.eval_states, 1, 128)
+    check_output_dir("--out", a.out)  # before any work: an unwritable --out is a one-line error
     res = run_demo(a.out, a.timesteps, a.eval_states, a.skip_reproduction)
     print(f"wrote {res['summary']}")
     print(Path(res["summary"]).read_text())

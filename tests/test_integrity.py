@@ -294,3 +294,17 @@ def test_vector_env_refuses_complex_string_and_bool_actions(actions):
         venv.step(actions)
     venv.step(np.zeros((2, 1), dtype=np.int64))      # integers are real numbers
     venv.close()
+
+
+@pytest.mark.parametrize("bank_file", [False, 3, ["a.npz"]])
+def test_bank_file_of_the_wrong_type_is_a_value_error(bank_file):
+    with pytest.raises(ValueError, match="bank_file must be None or a path"):
+        SliderChainEnv(bank_file=bank_file)
+
+
+def test_demo_refuses_an_unwritable_out_before_any_work(tmp_path):
+    """`slider-chain demo --out` under a file: one line, exit 2, nothing computed."""
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    rc, out, err = cli(["demo", "--out", str(blocker / "sub")])
+    assert rc == 2 and "--out" in err and "Traceback" not in err

@@ -316,17 +316,25 @@ def test_cli_train_numeric_flags(vb, tmp_path_factory):
         assert not bad or all(values[f] not in TRAIN_INVALID.get(f, ()) for f in bad)
 
 
-@pytest.mark.xfail(strict=True, reason="make_components accepts any 0 < two_amp_max < 2 and "
-                   "tasks any finite positive bonus or heat unit; extreme ones overflow")
-@pytest.mark.parametrize("kw", [dict(two_amp_max=1e-138), dict(progress_bonus=1e308),
-                                dict(heat_unit=1e-310)])
-def test_known_gaps_of_extreme_task_numbers(kw):
-    """Found by test_env_constructor_kwargs with wider ranges: a tiny two_amp_max makes the
+@pytest.mark.parametrize("kw, name", [(dict(two_amp_max=1e-138), "two_amp_max"),
+                                      (dict(progress_bonus=1e308), "progress_bonus"),
+                                      (dict(success_bonus=2e6, task="position"), "success_bonus"),
+                                      (dict(heat_unit=1e-310), "heat_unit"),
+                                      (dict(target_distance=1e9), "target_distance")])
+def test_extreme_task_numbers_are_refused(kw, name):
+    """Found by test_env_constructor_kwargs with wider ranges: a tiny two_amp_max made the
     theta / A_max bound of the observation space infinite (float32 overflow), a huge bonus or a
-    tiny heat unit an infinite or near-overflow reward. Not fixed here (envs/tasks.py and
-    make_components); strict xfail, so the fix will show."""
+    tiny heat unit an infinite or near-overflow reward. They are refused, naming the parameter
+    and its range; the edges of the ranges give finite observations and rewards."""
+    with pytest.raises(ValueError, match=name):
+        SliderChainEnv(**kw)
+
+
+@pytest.mark.parametrize("kw", [dict(two_amp_max=1e-6), dict(progress_bonus=1e6), dict(heat_unit=1e-6),
+                                dict(heat_unit=1e3), dict(task="position", success_bonus=1e6)])
+def test_edges_of_the_task_ranges_give_finite_values(kw):
     e = SliderChainEnv(**kw)
     obs, _ = e.reset(seed=1)
     assert np.all(np.isfinite(e.observation_space.high))
     obs, reward, *_ = e.step(np.array([0.0], dtype=np.float32))
-    assert np.all(np.isfinite(obs)) and math.isfinite(reward) and abs(reward) < 1e300
+    assert np.all(np.isfinite(obs)) and math.isfinite(reward) and abs(reward) < 1e12

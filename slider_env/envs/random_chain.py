@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import copy
 import math
+import os
 from types import SimpleNamespace
 
 import gymnasium as gym
@@ -23,7 +24,7 @@ from . import context_banks as CB
 from .context import (DEFAULT_EXTRAP_MARGIN, DEFAULT_RANGES, FEATURE_NAMES, Context, ContextSpace,
                       context_info)
 from .observations import ObservationBuilder, full_row, partial_row
-from .slider_chain import SliderChainEnv, draw_start, reset_info
+from .slider_chain import TWO_AMP_MAX_MIN, SliderChainEnv, draw_start, reset_info
 from .tasks import HEAT_UNIT, make_task
 
 #: Default largest peak-to-peak amplitude 2A_max of the randomised envs (v0: 0.02; see the
@@ -117,10 +118,10 @@ def _check_two_amp_max(two_amp_max) -> float:
     try:
         tam = float(two_amp_max)
     except (TypeError, ValueError):
-        raise ValueError(f"two_amp_max must be a real number with 0 < two_amp_max < {TWO_AMP_MAX}, "
+        raise ValueError(f"two_amp_max must be a real number with {TWO_AMP_MAX_MIN} <= two_amp_max < {TWO_AMP_MAX}, "
                          f"got {two_amp_max!r}") from None
-    if not (math.isfinite(tam) and 0.0 < tam < TWO_AMP_MAX):
-        raise ValueError(f"two_amp_max must satisfy 0 < two_amp_max < {TWO_AMP_MAX}, got {two_amp_max!r}")
+    if not (math.isfinite(tam) and TWO_AMP_MAX_MIN <= tam < TWO_AMP_MAX):
+        raise ValueError(f"two_amp_max must satisfy {TWO_AMP_MAX_MIN} <= two_amp_max < {TWO_AMP_MAX} (below, 1 / A_max overflows the float32 observation bound), got {two_amp_max!r}")
     return tam
 
 
@@ -145,6 +146,8 @@ def make_random_components(*, task="unjam", n_sliders=30, tan_alpha_range=DEFAUL
     tam = _check_two_amp_max(two_amp_max)
     observer = ContextObservationBuilder(observation, space, nominal, task_obj, tam, history, bool(context_obs))
     names = ("train", "eval", "extrap") if space.has_extrapolation else ("train", "eval")
+    if bank_file is not None and not isinstance(bank_file, (str, os.PathLike)):
+        raise ValueError(f"bank_file must be None or a path (str or os.PathLike), got {bank_file!r}")
     if bank not in names:
         raise ValueError(f"bank must be one of {names}, got {bank!r}")
     banks = CB.get_context_banks(space, bank_file)

@@ -7,6 +7,7 @@ Registered as ``SliderChain-v0`` (task "unjam") and ``SliderChainPosition-v0`` (
 from __future__ import annotations
 
 import math
+import os
 from types import SimpleNamespace
 
 import gymnasium as gym
@@ -24,6 +25,8 @@ from .tasks import HEAT_UNIT, make_task
 
 #: Default largest peak-to-peak amplitude 2A_max of an action.
 TWO_AMP_MAX_DEFAULT = 0.02
+#: Smallest 2A_max accepted: the observation bound of theta / A_max is 1 / A_max (float32).
+TWO_AMP_MAX_MIN = 1e-6
 #: Keys ``reset`` accepts in ``options``.
 RESET_OPTIONS = ("bank", "index", "state")
 #: Info keys of every step and reset (plus "is_success" for "position").
@@ -399,11 +402,13 @@ def make_components(*, task="unjam", n_sliders=30, l0=1000.0, tan_alpha=0.25, mu
     try:
         tam = float(two_amp_max)
     except (TypeError, ValueError):
-        raise ValueError(f"two_amp_max must be a real number with 0 < two_amp_max < {TWO_AMP_MAX}, "
+        raise ValueError(f"two_amp_max must be a real number with {TWO_AMP_MAX_MIN} <= two_amp_max < {TWO_AMP_MAX}, "
                          f"got {two_amp_max!r}") from None
-    if not (math.isfinite(tam) and 0.0 < tam < TWO_AMP_MAX):
-        raise ValueError(f"two_amp_max must satisfy 0 < two_amp_max < {TWO_AMP_MAX}, got {two_amp_max!r}")
+    if not (math.isfinite(tam) and TWO_AMP_MAX_MIN <= tam < TWO_AMP_MAX):
+        raise ValueError(f"two_amp_max must satisfy {TWO_AMP_MAX_MIN} <= two_amp_max < {TWO_AMP_MAX} (below, 1 / A_max overflows the float32 observation bound), got {two_amp_max!r}")
     observer = ObservationBuilder(observation, params, task_obj, tam, history)
+    if bank_file is not None and not isinstance(bank_file, (str, os.PathLike)):
+        raise ValueError(f"bank_file must be None or a path (str or os.PathLike), got {bank_file!r}")
     if bank not in BANK_NAMES:
         raise ValueError(f"bank must be one of {BANK_NAMES}, got {bank!r}")
     banks = get_banks(params, bank_file)

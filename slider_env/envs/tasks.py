@@ -34,23 +34,31 @@ import numpy as np
 HEAT_UNIT = 0.01
 
 
-def _positive(name: str, value) -> float:
+#: Largest task number accepted (distances, bonuses) and the range of the heat unit: rewards
+#: are heat / heat_unit (a swing's heat is < 2) and bonuses, so these keep every reward within
+#: ~1e9 of zero, far from overflow (a reward must be a finite Python float).
+TASK_NUMBER_MAX = 1e6
+HEAT_UNIT_RANGE = (1e-6, 1e3)
+
+
+def _positive(name: str, value, hi: float = TASK_NUMBER_MAX, lo: float = 0.0) -> float:
+    allowed = f"{lo:g} < {name} <= {hi:g}" if lo == 0.0 else f"{lo:g} <= {name} <= {hi:g}"
     try:
         x = float(value)
     except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a real number > 0, got {value!r}") from None
-    if not (math.isfinite(x) and x > 0.0):
-        raise ValueError(f"{name} must be finite and > 0, got {value!r}")
+        raise ValueError(f"{name} must be a real number with {allowed}, got {value!r}") from None
+    if not (math.isfinite(x) and x > 0.0 and lo <= x <= hi):
+        raise ValueError(f"{name} must satisfy {allowed}, got {value!r}")
     return x
 
 
-def _non_negative(name: str, value) -> float:
+def _non_negative(name: str, value, hi: float = TASK_NUMBER_MAX) -> float:
     try:
         x = float(value)
     except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a real number >= 0, got {value!r}") from None
-    if not (math.isfinite(x) and x >= 0.0):
-        raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
+        raise ValueError(f"{name} must be a real number with 0 <= {name} <= {hi:g}, got {value!r}") from None
+    if not (math.isfinite(x) and 0.0 <= x <= hi):
+        raise ValueError(f"{name} must satisfy 0 <= {name} <= {hi:g}, got {value!r}")
     return x
 
 
@@ -62,7 +70,7 @@ class Task:
 
     def __init__(self, target_distance: float, heat_unit: float = HEAT_UNIT, progress_bonus: float = 10.0):
         self.target_distance = _positive("target_distance", target_distance)
-        self.heat_unit = _positive("heat_unit", heat_unit)
+        self.heat_unit = _positive("heat_unit", heat_unit, HEAT_UNIT_RANGE[1], HEAT_UNIT_RANGE[0])
         self.progress_bonus = _non_negative("progress_bonus", progress_bonus)
 
     def evaluate(self, x_prev, x_new, heat):
