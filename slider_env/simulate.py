@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .chain import Chain, ChainState, fixed_amplitude_targets, initial_state, warm_up
+from .chain import Chain, ChainState, fixed_amplitude_targets, warm_up
 from .params import ChainParams, validate_two_amp
 from .physics import layout as L
 from .records import HalfCycleRecords

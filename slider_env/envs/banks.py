@@ -68,7 +68,6 @@ import hashlib
 import json
 import math
 import os
-import sys
 import tempfile
 import warnings
 from dataclasses import dataclass
@@ -76,7 +75,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..chain import Chain, ChainState, fixed_amplitude_targets, initial_state, validate_state
+from ..chain import Chain, ChainState, fixed_amplitude_targets, validate_state
 from ..params import N_MAX_EXACT, ChainParams
 from ..physics.layout import EXACT_SOLVER_VERSION
 from ..records import REST_THRESHOLD
@@ -325,6 +324,13 @@ def save_banks(path, banks: dict, params: ChainParams, seed: int) -> None:
         arrays.update(b.arrays())
     arrays["params"] = np.array(json.dumps(physical_dict(params)))
     arrays["meta"] = np.array(json.dumps(_meta(params, seed, sizes)))
+    atomic_savez(path, arrays)
+
+
+def atomic_savez(path, arrays: dict) -> None:
+    """``numpy.savez_compressed`` to a temporary file in the same directory, then renamed over
+    ``path`` (readers never see a partial file; the mode follows the umask)."""
+    path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp.npz", dir=path.parent)
     os.close(fd)

@@ -250,29 +250,7 @@ def save_context_banks(path, banks: dict, space: ContextSpace, seed: int) -> Non
         arrays.update(b.arrays())
     arrays["space"] = np.array(json.dumps(space.to_dict()))
     arrays["meta"] = np.array(json.dumps(_meta(space, seed, {k: len(b) for k, b in banks.items()})))
-    _atomic_savez(path, arrays)
-
-
-def _atomic_savez(path, arrays: dict) -> None:
-    import os
-    import tempfile
-
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp.npz", dir=path.parent)
-    os.close(fd)
-    try:
-        np.savez_compressed(tmp, **arrays)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp creates 0600
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+    B.atomic_savez(path, arrays)
 
 
 def load_context_banks(path) -> tuple[dict, ContextSpace, dict]:
@@ -425,7 +403,7 @@ def pinned_state(space: ContextSpace, ctx: Context, state_seed: int = 0) -> tupl
         st, a, nh, attempt = jammed_state(space, ctx, prefix, proc)
         val = (st.u, st.theta, st.offset, a, nh, attempt)
         try:
-            _atomic_savez(fpath, {"u": st.u, "theta": np.array(st.theta), "offset": np.array(st.offset),
+            B.atomic_savez(fpath, {"u": st.u, "theta": np.array(st.theta), "offset": np.array(st.offset),
                                   "two_amp0": np.array(a), "half_cycles": np.array(nh),
                                   "attempt": np.array(attempt), "prefix": np.array(prefix, dtype=np.uint64)})
         except OSError:

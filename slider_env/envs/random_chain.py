@@ -7,8 +7,6 @@ Registered as ``SliderChainRandom-v0`` (task "unjam") and ``SliderChainRandomPos
 from __future__ import annotations
 
 import copy
-import math
-import os
 from types import SimpleNamespace
 
 import gymnasium as gym
@@ -17,14 +15,14 @@ from gymnasium import spaces
 from numba import njit
 
 from ..chain import ChainState
-from ..params import TWO_AMP_MAX, ChainParams
+from ..params import ChainParams
 from ..physics import layout as L
 from ..physics.driving import recentre
 from . import context_banks as CB
 from .context import (DEFAULT_EXTRAP_MARGIN, DEFAULT_RANGES, FEATURE_NAMES, Context, ContextSpace,
                       context_info)
 from .observations import ObservationBuilder, full_row, partial_row
-from .slider_chain import TWO_AMP_MAX_MIN, SliderChainEnv, draw_start, reset_info
+from .slider_chain import (SliderChainEnv, check_bank_file, check_two_amp_max, draw_start)
 from .tasks import HEAT_UNIT, make_task
 
 #: Default largest peak-to-peak amplitude 2A_max of the randomised envs (v0: 0.02; see the
@@ -114,17 +112,6 @@ class ContextObservationBuilder:
 
 
 # ---------------------------------------------------------------------------- components
-def _check_two_amp_max(two_amp_max) -> float:
-    try:
-        tam = float(two_amp_max)
-    except (TypeError, ValueError):
-        raise ValueError(f"two_amp_max must be a real number with {TWO_AMP_MAX_MIN} <= two_amp_max < {TWO_AMP_MAX}, "
-                         f"got {two_amp_max!r}") from None
-    if not (math.isfinite(tam) and TWO_AMP_MAX_MIN <= tam < TWO_AMP_MAX):
-        raise ValueError(f"two_amp_max must satisfy {TWO_AMP_MAX_MIN} <= two_amp_max < {TWO_AMP_MAX} (below, 1 / A_max overflows the float32 observation bound), got {two_amp_max!r}")
-    return tam
-
-
 def make_random_components(*, task="unjam", n_sliders=30, tan_alpha_range=DEFAULT_RANGES["tan_alpha"],
                            l0_range=DEFAULT_RANGES["l0"], friction_gap_range=DEFAULT_RANGES["friction_gap"],
                            mu_d_range=DEFAULT_RANGES["mu_d"], extrap_margin=DEFAULT_EXTRAP_MARGIN,
@@ -143,11 +130,10 @@ def make_random_components(*, task="unjam", n_sliders=30, tan_alpha_range=DEFAUL
                   0.5 * sum(R["mu_d"]) + 0.5 * sum(R["friction_gap"]), 0.5 * sum(R["mu_d"]))
     nominal = mid.params(space.n_sliders, solver, dt)  # validates solver and dt too
     task_obj = make_task(task, target_distance, delta, heat_unit, progress_bonus, success_bonus)
-    tam = _check_two_amp_max(two_amp_max)
+    tam = check_two_amp_max(two_amp_max)
     observer = ContextObservationBuilder(observation, space, nominal, task_obj, tam, history, bool(context_obs))
     names = ("train", "eval", "extrap") if space.has_extrapolation else ("train", "eval")
-    if bank_file is not None and not isinstance(bank_file, (str, os.PathLike)):
-        raise ValueError(f"bank_file must be None or a path (str or os.PathLike), got {bank_file!r}")
+    check_bank_file(bank_file)
     if bank not in names:
         raise ValueError(f"bank must be one of {names}, got {bank!r}")
     banks = CB.get_context_banks(space, bank_file)

@@ -390,6 +390,24 @@ class SliderChainEnv(gym.Env[np.ndarray, np.ndarray]):
 
 
 # ---------------------------------------------------------------------- shared with the vector env
+def check_two_amp_max(two_amp_max) -> float:
+    """``two_amp_max`` as a float in [TWO_AMP_MAX_MIN, TWO_AMP_MAX), else ``ValueError``."""
+    try:
+        tam = float(two_amp_max)
+    except (TypeError, ValueError):
+        raise ValueError(f"two_amp_max must be a real number with {TWO_AMP_MAX_MIN} <= two_amp_max "
+                         f"< {TWO_AMP_MAX}, got {two_amp_max!r}") from None
+    if not (math.isfinite(tam) and TWO_AMP_MAX_MIN <= tam < TWO_AMP_MAX):
+        raise ValueError(f"two_amp_max must satisfy {TWO_AMP_MAX_MIN} <= two_amp_max < {TWO_AMP_MAX} "
+                         f"(below, 1 / A_max overflows the float32 observation bound), got {two_amp_max!r}")
+    return tam
+
+
+def check_bank_file(bank_file) -> None:
+    if bank_file is not None and not isinstance(bank_file, (str, os.PathLike)):
+        raise ValueError(f"bank_file must be None or a path (str or os.PathLike), got {bank_file!r}")
+
+
 def make_components(*, task="unjam", n_sliders=30, l0=1000.0, tan_alpha=0.25, mu_s=0.6, mu_d=0.5,
                     solver="exact", dt=1e-3, target_distance=None, delta=1.0,
                     two_amp_max=TWO_AMP_MAX_DEFAULT, heat_unit=HEAT_UNIT, progress_bonus=10.0,
@@ -399,16 +417,9 @@ def make_components(*, task="unjam", n_sliders=30, l0=1000.0, tan_alpha=0.25, mu
     params = ChainParams(n_sliders=n_sliders, l0=l0, tan_alpha=tan_alpha, mu_s=mu_s, mu_d=mu_d,
                          dt=dt, solver=solver)
     task_obj = make_task(task, target_distance, delta, heat_unit, progress_bonus, success_bonus)
-    try:
-        tam = float(two_amp_max)
-    except (TypeError, ValueError):
-        raise ValueError(f"two_amp_max must be a real number with {TWO_AMP_MAX_MIN} <= two_amp_max < {TWO_AMP_MAX}, "
-                         f"got {two_amp_max!r}") from None
-    if not (math.isfinite(tam) and TWO_AMP_MAX_MIN <= tam < TWO_AMP_MAX):
-        raise ValueError(f"two_amp_max must satisfy {TWO_AMP_MAX_MIN} <= two_amp_max < {TWO_AMP_MAX} (below, 1 / A_max overflows the float32 observation bound), got {two_amp_max!r}")
+    tam = check_two_amp_max(two_amp_max)
     observer = ObservationBuilder(observation, params, task_obj, tam, history)
-    if bank_file is not None and not isinstance(bank_file, (str, os.PathLike)):
-        raise ValueError(f"bank_file must be None or a path (str or os.PathLike), got {bank_file!r}")
+    check_bank_file(bank_file)
     if bank not in BANK_NAMES:
         raise ValueError(f"bank must be one of {BANK_NAMES}, got {bank!r}")
     banks = get_banks(params, bank_file)

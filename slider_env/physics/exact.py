@@ -401,7 +401,6 @@ def _cluster_event(a, wf, wi, wq, u, s, fs, l0th, tau0, tmax_rel):
     it is checked at each iterate of the stop search (its modal positions come with the
     velocities), and a crossing inside the last step is refined by ``_refine_start``.
     """
-    N = u.size
     b = wi[WI_CB, a]
     m = b - a + 1
     st = wi[WI_ST]

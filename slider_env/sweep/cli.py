@@ -130,7 +130,7 @@ def sweep_from_args(a) -> Sweep:
 def _cmd_sweep(a) -> int:
     from ..cli import check_int, check_output_dir
     from .engines import SweepError, run_sweep
-    from .store import StoreError, SweepStore, format_runs, runs_json
+    from .store import SweepStore, format_runs, runs_json
 
     modes = [f for f, v in (("--store", a.store), ("--verify", a.verify), ("--repair", a.repair))
              if v is not None]
