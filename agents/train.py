@@ -45,7 +45,9 @@ Randomised tasks and resumable runs (issue 12; ``agents.grid`` runs the whole gr
   ``reset_num_timesteps=False`` until ``total_timesteps`` (the in-flight rollout of a killed
   run is lost; the env is reset and the RNGs re-seeded with seed + steps done, so a resumed run
   is a valid continuation, not a bit-for-bit copy of an uninterrupted one). A finished run
-  (``run.json`` with ``"completed": true``) is not trained again. The checkpoints are taken at the
+  (``run.json`` with ``"completed": true``) is not trained again, unless ``total_timesteps`` is
+  now larger than what it did: then it continues from its last checkpoint (the final state is
+  checkpointed at the end) to the new budget (the old ``run.json`` kept as ``run.<steps>.json``). The checkpoints are taken at the
   start of a rollout (after the previous update), so every step counted has been learned from.
   ``stop_after`` stops an invocation early (after a checkpoint), as a kill would.
 * The learning curve (``CurveCallback``) evaluates the policy deterministically every
@@ -422,6 +424,7 @@ def _resume_callbacks():
             self.sessions = list(sessions or [])
             self.t0, self.c0 = time.perf_counter(), time.process_time()
             self._last = None
+            self.start_steps = None
 
         def _on_training_start(self) -> None:
             self._last = self.num_timesteps
@@ -447,7 +450,8 @@ def _resume_callbacks():
             return self.cpu_before + time.process_time() - self.c0
 
         def session(self) -> dict:
-            return {"start_steps": int(self.start_steps), "end_steps": int(self.num_timesteps),
+            start = self.num_timesteps if self.start_steps is None else self.start_steps
+            return {"start_steps": int(start), "end_steps": int(self.num_timesteps),
                     "wall_s": time.perf_counter() - self.t0, "cpu_s": time.process_time() - self.c0}
 
         def save(self) -> None:
@@ -544,7 +548,11 @@ def train(args: Args) -> dict:
     gamma = float(algo_kwargs.get("gamma", 0.99))
     out = Path(args.out)
     if args.resume and is_complete(out):
-        return json.loads((out / "run.json").read_text()) | {"skipped": True}
+        done = json.loads((out / "run.json").read_text())
+        if total <= int(done.get("num_timesteps", 0)):
+            return done | {"skipped": True}
+        # a larger budget than the completed run's: continue it from its last checkpoint
+        (out / "run.json").rename(out / f"run.{int(done.get('num_timesteps', 0))}.json")
     out.mkdir(parents=True, exist_ok=True)
     ckpt = latest_checkpoint(out) if args.resume else None
     state = json.loads((ckpt / "state.json").read_text()) if ckpt is not None else {}
@@ -636,6 +644,11 @@ def train(args: Args) -> dict:
                 curve.init_callback(model)
             curve.num_timesteps = model.num_timesteps
             curve.evaluate()  # the final model's point of the curve
+        if resume_cb.model is None:  # learn did not run
+            resume_cb.init_callback(model)
+            resume_cb.start_steps = done_steps
+        resume_cb.num_timesteps = model.num_timesteps
+        resume_cb.save()  # the final state, so that a larger budget later continues from the end
         if curve is not None:
             h = curve.history
             summary["last_eval"] = {"timesteps": int(h["timesteps"][-1]), "mean_reward": float(np.mean(h["results"][-1])),

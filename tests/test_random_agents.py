@@ -223,6 +223,12 @@ def test_train_stop_resume_and_evaluate(tmp_path, algo, task, obs):
 
     res = evaluate_random(task, [str(out / "model.zip")], out=None, sets={"eval": 2, "extrap": 1}, n_boot=200)
     assert res["rows"][0]["summary"]["eval"]["n_states"] == 2
+    if algo == "ppo":  # a larger budget continues the completed run from its final checkpoint
+        a.total_timesteps = 256
+        s = train(a)
+        assert s["completed"] and s["resumed_from"] == 192 and s["num_timesteps"] == 256
+        assert (out / "run.192.json").is_file()
+        assert list(np.load(out / "eval" / "heat.npz")["timesteps"]) == [64, 128, 192, 256]
 
 
 def test_train_resumes_after_sigkill(tmp_path):
