@@ -33,7 +33,9 @@ closed** between the best fixed amplitude (0) and the context oracle (1), (H_bf 
 H_or) of the mean heats, with a paired bootstrap CI (states resampled jointly; shown when both
 rows are evaluated). Episodes run in chunks of states on ``parallel_map`` (``--workers``);
 every policy is rebuilt in the worker from its spec, so results do not depend on the number of
-workers.
+workers; every policy is deterministic, so each chunk's episodes are cached on disk (keyed by the
+entries, the policy spec, a model file's bytes, the env kwargs and the solver version):
+re-running a table with one more row only runs that row.
 
 Outputs in ``--out``: ``<task>_eval.json`` (everything, every episode), ``<task>_table.md``,
 ``<task>_heat.png``, ``<task>_traces.png`` (one episode per policy: eval entry
@@ -44,6 +46,7 @@ from __future__ import annotations
 
 import glob
 import json
+import os
 import time
 from dataclasses import asdict
 from pathlib import Path
@@ -220,13 +223,39 @@ def build_policy(fac: dict, task: str, env, sets: dict | None = None):
     raise ValueError(f"unknown policy factory {fac!r}")
 
 
+def _episodes_key(task, bank, idx, fac, env_kwargs) -> str:
+    """Cache key of a chunk's episodes: everything they depend on (the bank entries' bits, the
+    policy factory, a model file's bytes, the env kwargs, the solver version via ``B._key``)."""
+    import hashlib
+
+    _, _, _, fp = R.bank_info(task, bank, idx)
+    extra = ""
+    if fac["kind"] == "sb3":
+        h = hashlib.sha256()
+        for p in (fac["path"], E.find_vecnormalize(fac["path"])):
+            if p:
+                h.update(Path(p).read_bytes())
+        extra = h.hexdigest()
+    return B._key("episodes", task, bank, fp, fac, env_kwargs, extra, "v1")
+
+
 def _episodes_chunk(args) -> list[dict]:
-    """Worker: the episodes of one policy factory on a chunk of one set's entries."""
-    task, bank, idx, fac, env_kwargs, sets = args
+    """Worker: the episodes of one policy factory on a chunk of one set's entries (cached on
+    disk: every policy here is deterministic)."""
+    task, bank, idx, fac, env_kwargs, sets, use_cache = args
+    path = B.cache_dir() / f"episodes_{task}_{bank}_{_episodes_key(task, bank, idx, fac, env_kwargs)}.json"
+    if use_cache and path.is_file():
+        try:
+            return json.loads(path.read_text())
+        except ValueError:
+            pass  # a damaged cache file: recompute
     env = B.make_env(task, **env_kwargs)
     pol = build_policy(fac, task, env, sets)
     eps = [asdict(e) for e in B.run_bank(pol, task, bank, idx, env=env)]
     env.close()
+    tmp = path.with_suffix(f".{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(eps, default=E._json_default))
+    os.replace(tmp, path)
     return eps
 
 
@@ -375,7 +404,7 @@ def evaluate_random(task: str, specs: list[str], out: str | None = "agents/resul
             parts = [p for p in np.array_split(np.arange(n), max(1, min(n, 4 * w))) if len(p)]
             per_seed = []
             for fac in r["factories"]:
-                items = [(task, b, [int(i) for i in p], fac, r["env_kwargs"], sets) for p in parts]
+                items = [(task, b, [int(i) for i in p], fac, r["env_kwargs"], sets, use_cache) for p in parts]
                 chunks = parallel_map(_episodes_chunk, items, workers=w, progress=progress,
                                       desc=f"{r['label'][:30]} ({b})", unit="chunk")
                 per_seed.append([e for c in chunks for e in c])

@@ -3,7 +3,7 @@
 # Same rollout shape and exploration as the PPO files.
 SliderChainRandom-v0:
   n_envs: 16
-  n_timesteps: !!float 3e5
+  n_timesteps: !!float 1.5e5
   policy: 'MlpLstmPolicy'
   normalize: "dict(norm_obs=True, norm_reward=True)"
   env_kwargs:

@@ -4,7 +4,7 @@
 # sub-threshold swings there).
 SliderChainRandomPosition-v0:
   n_envs: 16
-  n_timesteps: !!float 3e5
+  n_timesteps: !!float 1.5e5
   policy: 'MlpPolicy'
   normalize: "dict(norm_obs=True, norm_reward=True)"
   n_steps: 128           # x 16 envs = 2048 transitions per update

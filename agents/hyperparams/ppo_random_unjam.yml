@@ -7,7 +7,7 @@
 # log_std_init = -3.5 as v0 (sigma 0.03 in action units, 4.5e-4 in 2A): the heat is a cliff in 2A.
 SliderChainRandom-v0:
   n_envs: 16
-  n_timesteps: !!float 3e5
+  n_timesteps: !!float 1.5e5
   policy: 'MlpPolicy'
   normalize: "dict(norm_obs=True, norm_reward=True)"
   n_steps: 64            # x 16 envs = 1024 transitions per update

@@ -5,7 +5,7 @@
 # half-cycles needs), and the evaluation's predict stays frame-for-frame.
 SliderChainRandom-v0:
   n_envs: 16
-  n_timesteps: !!float 3e5
+  n_timesteps: !!float 1.5e5
   policy: 'MlpPolicy'
   normalize: "dict(norm_obs=True, norm_reward=True)"
   env_kwargs:
