@@ -120,7 +120,12 @@ class SB3VecEnv(VecEnv):
             if o is None:
                 continue
             try:  # the same validation as the reset itself, on a throw-away generator
-                draw_start(lambda: np.random.default_rng(0), v.banks, v.default_bank, o, v.params)
+                if hasattr(v, "context_of"):  # randomised chains: their own options ("context", ...)
+                    from .envs.random_chain import draw_context_start
+
+                    draw_context_start(lambda: np.random.default_rng(0), v._components, o)
+                else:
+                    draw_start(lambda: np.random.default_rng(0), v.banks, v.default_bank, o, v.params)
             except ValueError as e:
                 raise ValueError(f"reset options of sub-env {i}: {e}") from None
 

@@ -61,6 +61,21 @@ def test_decoder_reads_context_jump_and_progress(task):
     envp.close()
 
 
+def test_sb3_adapter_accepts_context_options():
+    """The adapter validates reset options with the randomised env's own rules (a pinned context
+    is accepted, a bad one refused naming the key)."""
+    from slider_env.sb3 import SB3VecEnv
+
+    v = SB3VecEnv.from_id("SliderChainRandom-v0", num_envs=2)
+    ctx = dict(zip(("tan_alpha", "l0", "mu_s", "mu_d"), v.venv.banks["eval"].context[7].tolist()))
+    v.set_options([{"context": ctx}, None])
+    v.reset()
+    assert v.venv.context_of(0).as_tuple() == tuple(ctx.values())
+    v.set_options([{"context": dict(ctx, l0=5.0)}, None])
+    with pytest.raises(ValueError, match="l0"):
+        v.reset()
+
+
 # ---------------------------------------------------------------------------------- baselines
 @pytest.mark.parametrize("task", R.RANDOM_TASKS)
 def test_every_baseline_predicts_and_runs(task):
