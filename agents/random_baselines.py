@@ -101,13 +101,13 @@ REL_GRID = {"random_unjam": tuple(round(1.10 + 0.005 * i, 4) for i in range(121)
 PER_STATE_GRID = {"random_unjam": tuple(round(1.10 + 0.01 * i, 4) for i in range(61)),     # 1.10-1.70
                   "random_position": tuple(round(1.04 + 0.01 * i, 4) for i in range(77))}  # 1.04-1.80
 REL_REFINE_STEP = 0.0005
-SAFETY_GRID = tuple(round(0.70 + 0.02 * i, 3) for i in range(36))                          # 0.70-1.40
+SAFETY_GRID = tuple(round(0.70 + 0.02 * i, 3) for i in range(51))                          # 0.70-1.70
 #: The probing rule's first swing |d theta| (it cannot be smaller than |theta_0|) and safety:
 PROBE_FIRST_GRID = {"random_unjam": tuple(round(0.0060 + 0.001 * i, 5) for i in range(9)),   # 0.006-0.014
                     "random_position": tuple(round(0.0040 + 0.00075 * i, 5) for i in range(9))}  # 0.004-0.010
-PROBE_SAFETY_GRID = (0.6, 0.8, 1.0, 1.2, 1.4)
+PROBE_SAFETY_GRID = (0.6, 0.8, 1.0, 1.2, 1.4, 1.7, 2.0)
 THETA_K_GRID = (0.98, 1.0, 1.02)
-THETA_SAFETY_GRID = (0.6, 0.8, 0.9, 1.0, 1.1, 1.2, 1.4)
+THETA_SAFETY_GRID = (0.6, 0.8, 0.9, 1.0, 1.1, 1.2, 1.4, 1.6, 1.8, 2.0)
 #: Training entries of the rules' tuning (the first ones of the train bank; fewer than
 #: ``TRAIN_SUBSET``: their grids are 2-D and the episodes longer).
 RULE_SUBSET = 256
