@@ -169,25 +169,26 @@ class SliderChainEnv(gym.Env[np.ndarray, np.ndarray]):
       far less heat, but not always: doing better requires reading the spring profile (the full
       observation).
 
-    Measured with this simulator (``make agents-evaluate``; 128 eval-bank states in fixed order,
-    selections made on the 256 train states; heat = sum of swings per episode, failures counted
-    with the heat they spent; 95 % bootstrap CIs in ``agents/results/``):
+    Measured with this simulator (``make agents-evaluate``, exact solver version 2; 128 eval-bank
+    states in fixed order, selections made on the 256 train states; heat = sum of swings per
+    episode, failures counted with the heat they spent; 95 % bootstrap CIs in
+    ``agents/results/``):
 
     * unjam: the best fixed amplitude is 2A = 0.01066 (the smallest that reaches D in one swing
       from almost every state): mean heat 9.02e-3, 1.01 half-cycles; the eq.-11 rule (safety
-      1.18) 9.43e-3 (its median, 8.85e-3, is lower, but a few states need a second swing); the
+      1.18) 9.83e-3 (its median, 8.85e-3, is lower, but a few states need more swings); the
       tension heuristic 8.99e-3 (-0.3 %); the per-state best fixed amplitude (a bound: it has
       tried every amplitude on the state) 8.51e-3, i.e. 5.6 % below the best fixed amplitude. The
       per-state optimum (std 2.5e-4 in 2A) is barely predictable from the start observation:
       cross-validated R^2 <= 0.03 (``agents.evaluate.threshold_predictability``).
-    * position: the fixed amplitude with the highest success rate is 2A = 0.00744 (82 % on the
-      eval bank, by ~45 sub-critical half-cycles, heat 0.335); the cheapest fixed amplitude
-      within 15 points of it, one well-aimed swing at 2A = 0.01256, lands 69.5 % of the states
-      with heat 11.6e-3 (no fixed amplitude lands more than ~70 % in one swing); the eq.-11 rule
-      (safety 0.93) lands 93 % with heat 18.9e-3 (it aims short and corrects); the tension
-      heuristic 91 % with 17.0e-3; the per-state bound lands 100 % with 11.8e-3.
+    * position: the fixed amplitude with the highest success rate is 2A = 0.00744 (80 % on the
+      eval bank, by ~49 sub-critical half-cycles, heat 0.362); the cheapest fixed amplitude
+      within 15 points of it, one well-aimed swing at 2A = 0.0126, lands 67 % of the states
+      with heat 11.1e-3 (no fixed amplitude lands more than ~70 % in one swing); the eq.-11 rule
+      (safety 0.93) lands 94 % with heat 18.6e-3 (it aims short and corrects); the tension
+      heuristic 92 % with 17.1e-3; the per-state bound lands 100 % with 12.0e-3.
     * learned (PPO, SAC; 3 seeds each, README "Evaluation of the agents"): unjam SAC 8.97e-3
-      (-0.5 %), PPO 9.13e-3 (+1.2 %); position SAC 93 % at 20.1e-3, PPO 89 % at 17.6e-3.
+      (-0.5 %), PPO 9.13e-3 (+1.2 %); position SAC 94 % at 22.0e-3, PPO 88 % at 18.5e-3.
 
     ## Arguments
 
