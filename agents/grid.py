@@ -39,6 +39,7 @@ Decisions, and why:
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
@@ -117,10 +118,24 @@ def grid_items(out: str, seeds=SEEDS, only=(), timesteps: int | None = None, gri
     return items
 
 
+@contextlib.contextmanager
+def _environ(**values: str):
+    """Set environment variables for the duration of the block, then restore them."""
+    old = {k: os.environ.get(k) for k in values}
+    os.environ.update(values)
+    try:
+        yield
+    finally:
+        for k, v in old.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
 def run_item(item: dict) -> dict:
     """Worker body (top-level, picklable): train (or resume, or skip) one run of the grid."""
-    os.environ.setdefault("NUMBA_NUM_THREADS", "1")
-    from .train import Args, train
+    from .train import Args, train  # one numba thread: the item's args carry numba_threads=1
 
     t0 = time.perf_counter()
     s = train(Args(**item["args"]))
@@ -186,7 +201,6 @@ def run_grid(out: str, seeds=SEEDS, only=(), engine: str = "local", workers: int
     log(f"grid: {len(items)} runs, {len(items) - len(todo)} completed, {len(todo)} to run "
         f"(engine {engine}, workers {workers})")
     Path(out).mkdir(parents=True, exist_ok=True)
-    os.environ["NUMBA_NUM_THREADS"] = "1"  # inherited by the spawned workers (one core per run)
     t0 = time.perf_counter()
 
     def on_result(i, r):
@@ -200,8 +214,15 @@ def run_grid(out: str, seeds=SEEDS, only=(), engine: str = "local", workers: int
         if models and r["completed"]:
             copy_model(todo[i]["args"]["out"], models)
 
-    results = parallel_map(run_item, todo, engine=engine, workers=workers, address=address, progress=progress,
-                           desc="training grid", unit="run", errors="return", on_result=on_result) if todo else []
+    # NUMBA_NUM_THREADS=1 is inherited by the spawned workers (one core per run) and restored
+    # here afterwards: numba re-reads it at every compilation and refuses a value different from
+    # the thread count it launched with, so leaving it set would break this process's next compile.
+    # Not set at all when the runs go in this process (workers 1): numba_threads=1 does it there.
+    in_process = engine == "local" and workers == 1
+    with (contextlib.nullcontext() if in_process else _environ(NUMBA_NUM_THREADS="1")):
+        results = parallel_map(run_item, todo, engine=engine, workers=workers, address=address,
+                               progress=progress, desc="training grid", unit="run", errors="return",
+                               on_result=on_result) if todo else []
     if models:
         for it in items:
             if is_complete(it["args"]["out"]):

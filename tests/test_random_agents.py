@@ -278,8 +278,12 @@ def test_grid_runs_skips_and_copies(tmp_path, monkeypatch, capsys):
 
     monkeypatch.setattr(G, "CHECKPOINT_FREQ", 512)
     only = ["random_unjam_ppo_partial_s1"]
+    env_before = os.environ.get("NUMBA_NUM_THREADS")
     s = G.run_grid(str(tmp_path / "runs"), seeds=(1,), only=only, workers=1, models=str(tmp_path / "models"),
                    timesteps=1024, log=lambda m: None)
+    # the in-process grid leaves this process's environment alone (numba re-reads
+    # NUMBA_NUM_THREADS at every compile and refuses a change after its threads launched)
+    assert os.environ.get("NUMBA_NUM_THREADS") == env_before
     assert s["n_completed"] == 1 and s["n_runs"] == 1 and s["core_hours"] > 0
     dst = tmp_path / "models" / only[0]
     assert {p.name for p in dst.iterdir()} == {"model.zip", "vecnormalize.pkl", "run.json", "eval"}
