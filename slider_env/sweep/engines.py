@@ -281,20 +281,9 @@ def _run_pool(todo, driver: _Driver, workers: int) -> None:
 
 
 def _run_ray(todo, driver: _Driver, address, workers) -> None:
-    try:
-        import ray
-    except ModuleNotFoundError:  # pragma: no cover
-        raise ValueError("engine 'ray' needs Ray (pip install 'ray[default]')") from None
-    own = False
-    if not ray.is_initialized():
-        if address in (None, "local"):
-            # A private instance on this machine, on the loopback interface, no usage reporting.
-            os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
-            ray.init(address="local", num_cpus=workers, include_dashboard=False,
-                     _node_ip_address="127.0.0.1", log_to_driver=False)
-        else:
-            ray.init(address=address, log_to_driver=False)
-        own = True
+    from .parallel import init_ray
+
+    ray, own = init_ray(address, workers)
     task = ray.remote(num_cpus=1)(_ray_task)
     pending = deque(todo)
     limit = workers or len(todo)

@@ -196,7 +196,11 @@ def _completions_pool(fn, it, workers, window):
         ex.shutdown(wait=finished, cancel_futures=True)
 
 
-def _completions_ray(fn, it, workers, window, address):
+def init_ray(address, workers):
+    """Import Ray and connect: ``address`` None or "local" starts a private instance on this
+    machine (loopback interface, ``workers`` CPUs, no dashboard, no usage reporting), any other
+    address joins that cluster; an already initialised Ray is used as it is. Returns ``(ray,
+    own)``, ``own`` True when this call initialised it (the caller shuts it down)."""
     try:
         import ray
     except ModuleNotFoundError:  # pragma: no cover
@@ -211,6 +215,11 @@ def _completions_ray(fn, it, workers, window, address):
         else:
             ray.init(address=address, log_to_driver=False)
         own = True
+    return ray, own
+
+
+def _completions_ray(fn, it, workers, window, address):
+    ray, own = init_ray(address, workers)
     task = ray.remote(num_cpus=1)(_call)
     limit = min(workers or window, window)
     pending: dict = {}
