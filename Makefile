@@ -83,7 +83,7 @@ ENGINE ?= local
 ADDRESS ?=
 agents-random-train: setup
 	NUMBA_NUM_THREADS=1 $(VENV)/bin/slider-chain train-grid --out runs/random --workers 2 --engine $(ENGINE) \
-	  $(if $(ADDRESS),--address $(ADDRESS)) --models agents/models
+	  $(if $(ADDRESS),--address $(ADDRESS)) --models agents/models --pairs
 
 # The tables of agents/results/random_*_table.md (and the README): every baseline, ceiling and
 # learned policy on eval entries 0-383 and the 512 extrapolation entries; the searches run on two
@@ -95,6 +95,8 @@ agents-random-evaluate: setup
 	  --policy "SAC full=agents/models/random_unjam_sac_full_s*/model.zip" \
 	  --policy "PPO partial=agents/models/random_unjam_ppo_partial_s*/model.zip" \
 	  --policy "RecurrentPPO partial=agents/models/random_unjam_ppo_lstm_partial_s*/model.zip" \
+	  --policy "SAC partial=agents/models/random_unjam_sac_partial_s*/model.zip" \
+	  --policy "SAC full, 512 pairs=agents/models/random_unjam_sac_full_pairs512_s*/model.zip" \
 	  --policy per-state --policy planner
 	NUMBA_NUM_THREADS=1 $(VENV)/bin/slider-chain evaluate --task random_position --out agents/results --quiet --workers 2 \
 	  --policy best-fixed --policy best-fixed:0.15 --policy oracle --policy eq11-true --policy probe --policy start-theta \

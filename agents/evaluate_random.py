@@ -261,7 +261,9 @@ def _episodes_chunk(args) -> list[dict]:
 
 # ---------------------------------------------------------------------------------- statistics
 def gap_closed(eps, best, oracle, n_boot: int = E.N_BOOT, seed: int = 2) -> dict:
-    """(H_bf - H) / (H_bf - H_or) of mean heats with a paired bootstrap 95 % CI."""
+    """(H_bf - H) / (H_bf - H_or) of mean heats with a paired bootstrap 95 % CI; undefined (NaN)
+    when the oracle spends no less than the best fixed amplitude (H_bf <= H_or: no gap to close,
+    as on random_position's held-out set, where both land by slow sub-critical creep)."""
     H = E._matrix(eps, "heat").mean(axis=0)
     Hb = E._matrix(best, "heat").mean(axis=0)
     Ho = E._matrix(oracle, "heat").mean(axis=0)
@@ -272,7 +274,9 @@ def gap_closed(eps, best, oracle, n_boot: int = E.N_BOOT, seed: int = 2) -> dict
         reps = num / den
     reps = reps[np.isfinite(reps)]
     den0 = Hb.mean() - Ho.mean()
-    return {"gap_closed": float((Hb.mean() - H.mean()) / den0) if den0 != 0 else float("nan"),
+    if not den0 > 0:
+        return {"gap_closed": float("nan"), "gap_closed_ci": [float("nan")] * 2, "gap": float(den0)}
+    return {"gap_closed": float((Hb.mean() - H.mean()) / den0),
             "gap_closed_ci": E._interval(reps) if reps.size else [float("nan")] * 2,
             "gap": float(den0)}
 
@@ -307,7 +311,8 @@ def markdown_table(task: str, rows: list[dict], sets: dict, n_boot: int) -> str:
     lines += ["", f"Task {task!r} ({B.RANDOM_TASK_ENV_IDS[task]}): {desc}, fixed order; heat = sum of swings "
               "|Δθ| per episode (×10⁻³), failures counted with the heat spent until their episode ended; CIs: "
               f"bootstrap over states ({n_boot} resamples), pooled rows average each state over seeds; gap closed: "
-              "(H_best-fixed − H) / (H_best-fixed − H_oracle) of the mean heats (0 = best fixed, 1 = context oracle)."]
+              "(H_best-fixed − H) / (H_best-fixed − H_oracle) of the mean heats (0 = best fixed, 1 = context oracle); "
+              "— where the oracle spends no less than the best fixed amplitude (no gap)."]
     return "\n".join(lines)
 
 

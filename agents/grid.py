@@ -10,13 +10,15 @@ Decisions, and why:
 * **The grid** (``GRID``): on ``random_unjam`` all four algorithm/observation combinations the
   issue asks for (PPO and SAC on the full observation; on the partial one PPO, with the env's
   own jump history as its stacked history, and sb3-contrib's RecurrentPPO); on
-  ``random_position`` PPO and SAC on the full observation. Seeds 1, 2, 3. Hyperparameters
+  ``random_position`` PPO and SAC on the full observation; beyond the issue's list, SAC on the
+  partial unjam observation (the algorithm that learns the full-observation map, on the partial
+  inputs; last, so the named agents come first). Seeds 1, 2, 3. Hyperparameters
   ``agents/hyperparams/<algo>_<task>[_partial].yml`` (budgets and their reasons there).
 * **One run = one item = one core**: each run trains on a native vector env stepped on one
   thread (``numba.set_num_threads(1)``, and ``NUMBA_NUM_THREADS=1`` is set for the workers) with
   torch on one thread, so ``workers`` runs use ``workers`` cores; on this 2-core machine
-  ``--workers 2``. Items are ordered longest first (SAC before PPO) so that the pool's tail is
-  short.
+  ``--workers 2``. The issue's runs are ordered longest first (SAC before PPO) so that the
+  pool's tail is short; the extra SAC partial runs come after them.
 * **Resumable at any moment**: every run is ``agents.train.train`` with ``resume=True``
   (checkpoints of model, optimiser, VecNormalize statistics, SAC's replay buffer and the
   learning curve every ``CHECKPOINT_FREQ`` steps, swapped in atomically in ``<run>/resume``).
@@ -56,12 +58,16 @@ GRID = (
     ("random_unjam", "ppo", "full"),
     ("random_unjam", "ppo", "partial"),
     ("random_position", "ppo", "full"),
+    ("random_unjam", "sac", "partial"),
 )
 SEEDS = (1, 2, 3)
 #: The pairs experiment (``--pairs``): (task, algo, observation, training pairs) trained on the first
 #: n entries of the shipped train bank only (a bank file with that subset and the same eval and
 #: extrap sets, ``subset_bank_file``), to measure whether the number of training pairs matters.
-PAIRS_GRID = (("random_unjam", "ppo", "full", 512),)
+#: SAC on the full observation: the configuration that learns the map (PPO on the 4096 pairs
+#: does not, so its 512-pair runs could not show a difference); 8x fewer pairs means each is
+#: replayed ~200 times instead of ~25 at the same 1e5 steps.
+PAIRS_GRID = (("random_unjam", "sac", "full", 512),)
 PAIRS_SEEDS = (1, 2)
 EVAL_FREQ = 10_000
 EVAL_START = 384
@@ -255,7 +261,7 @@ def register(sub) -> None:
     p.add_argument("--models", default=None, help="copy each completed run's model files to this directory")
     p.add_argument("--timesteps", type=int, default=None, help="override every run's budget (pilots)")
     p.add_argument("--pairs", action="store_true",
-                   help="also the pairs experiment: PPO (full) on random_unjam trained on 512 training pairs only")
+                   help="also the pairs experiment: SAC (full) on random_unjam trained on 512 training pairs only")
     p.add_argument("--list", action="store_true", help="print the status of every run and exit")
     p.set_defaults(func=_cmd)
 

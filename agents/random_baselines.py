@@ -96,6 +96,10 @@ FIXED_REFINE_STEP = 1e-5
 #: Multiples r of 2A* of the context oracle's c (step 0.005, no refinement: c is one number):
 REL_GRID = {"random_unjam": tuple(round(1.10 + 0.005 * i, 4) for i in range(121)),          # 1.10-1.70
             "random_position": tuple(round(1.04 + 0.005 * i, 4) for i in range(153))}      # 1.04-1.80
+#: ... extended below its lower edge by this grid when the best c sits on that edge (position:
+#: success keeps rising toward c = 1 as the creep per swing shrinks; on the 512 training entries
+#: it was 65 % at the edge c = 1.04, 2026-12-16), so that the oracle is not an artefact of the grid:
+REL_BELOW = {"random_unjam": (), "random_position": tuple(round(0.98 + 0.005 * i, 4) for i in range(12))}  # 0.98-1.035
 #: ... and of the per-state bound (coarse, step 0.01, then step ``REL_REFINE_STEP`` over +-0.01
 #: around each state's best: 2A to ~4e-6, finer than the 2-3 % spread of the thresholds):
 PER_STATE_GRID = {"random_unjam": tuple(round(1.10 + 0.01 * i, 4) for i in range(61)),     # 1.10-1.70
@@ -626,18 +630,29 @@ def best_fixed(task: str, success_tol: float = 0.0, n_train: int | None = None, 
 
 def tune_oracle(task: str, n_train: int | None = None, success_tol: float = 0.0, workers=None,
                 use_cache: bool = True, progress: bool = False) -> RandomSearch:
-    """(b) c of ``ContextOracle`` on the training subset: 2A = c x 2A*(context), c on ``REL_GRID``."""
+    """(b) c of ``ContextOracle`` on the training subset: 2A = c x 2A*(context), c on ``REL_GRID``
+    (and ``REL_BELOW`` when the best c is ``REL_GRID``'s lowest)."""
     check_random_task(task)
     idx, tac, _, _ = bank_info(task, "train", _train_indices(n_train))
     rel = np.array(REL_GRID[task])
     t0 = time.perf_counter()
     tab = amplitude_table(task, "train", idx, tac[:, None] * rel[None, :], workers=workers, use_cache=use_cache,
                           progress=progress, label="oracle")
-    j = B.select_best(rel, tab["success"], tab["heat"], success_tol)
-    return RandomSearch("oracle", task, "train", len(idx), rel.tolist(), tab["success"].mean(0).tolist(),
-                        tab["heat"].mean(0).tolist(), float(rel[j]), float(tab["success"][:, j].mean()),
-                        float(tab["heat"][:, j].mean()), time.perf_counter() - t0,
-                        {"success_tol": success_tol, "table_wall_s": float(tab["wall_s"])})
+    succ, heat, wall = tab["success"], tab["heat"], float(tab["wall_s"])
+    j = B.select_best(rel, succ, heat, success_tol)
+    below = np.array([c for c in REL_BELOW.get(task, ()) if c < rel[0]])
+    if j == 0 and len(below):
+        low = amplitude_table(task, "train", idx, tac[:, None] * below[None, :], workers=workers,
+                              use_cache=use_cache, progress=progress, label="oracle-below")
+        rel = np.concatenate([below, rel])
+        succ = np.concatenate([low["success"], succ], axis=1)
+        heat = np.concatenate([low["heat"], heat], axis=1)
+        wall += float(low["wall_s"])
+        j = B.select_best(rel, succ, heat, success_tol)
+    return RandomSearch("oracle", task, "train", len(idx), rel.tolist(), succ.mean(0).tolist(),
+                        heat.mean(0).tolist(), float(rel[j]), float(succ[:, j].mean()),
+                        float(heat[:, j].mean()), time.perf_counter() - t0,
+                        {"success_tol": success_tol, "table_wall_s": wall})
 
 
 def per_state_bound(task: str, bank: str, indices: Sequence[int], workers=None, use_cache: bool = True,

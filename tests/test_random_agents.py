@@ -160,6 +160,11 @@ def test_searches_select_on_their_tables(monkeypatch):
     monkeypatch.setitem(R.REL_GRID, task, (1.30, 1.40, 1.50))
     orc = R.tune_oracle(task)
     assert orc.best in (1.30, 1.40, 1.50) and orc.best_success_rate == 1.0
+    # a best c on the grid's lower edge extends the search below it (REL_BELOW)
+    monkeypatch.setitem(R.REL_GRID, task, (1.60, 1.70))
+    monkeypatch.setitem(R.REL_BELOW, task, (1.40, 1.50))
+    low = R.tune_oracle(task)
+    assert low.grid == [1.40, 1.50, 1.60, 1.70] and low.best in (1.40, 1.50) and low.best_success_rate == 1.0
     monkeypatch.setattr(R, "SAFETY_GRID", (0.8, 1.2))
     eq = R.tune_eq11_true(task)
     assert eq.extra["spec"]["safety"] in (0.8, 1.2) and eq.n_states == 4
@@ -299,6 +304,25 @@ def test_grid_runs_skips_and_copies(tmp_path, monkeypatch, capsys):
     assert "--only" in capsys.readouterr().err
 
 
+def test_every_grid_run_has_its_hyperparameters(tmp_path):
+    """Each run of the grid (and of the pairs experiment) finds its YAML file, whose env kwargs
+    agree with the run's observation, and the pairs runs train on a subset bank of the shipped
+    eval/extrap sets."""
+    from agents import grid as G
+    from agents.train import hyperparams_path, load_hyperparams, resolve_hyperparams
+
+    items = G.grid_items(str(tmp_path), pairs=True)
+    assert len(items) == len(G.GRID) * len(G.SEEDS) + len(G.PAIRS_GRID) * len(G.PAIRS_SEEDS)
+    assert len({it["name"] for it in items}) == len(items)
+    for it in items:
+        a = it["args"]
+        path = hyperparams_path(a["algo"], a["task"], a["observation"])
+        assert path.is_file(), path
+        run, _ = resolve_hyperparams(load_hyperparams(path, ""), a["algo"])
+        assert run.get("env_kwargs", {}).get("observation", "full") == a["observation"], it["name"]
+        assert ("pairs" in it["name"]) == ("bank_file" in a["env_kwargs"])
+
+
 def test_cli_evaluate_random_two_states(tmp_path, capsys):
     from slider_env.cli import main
 
@@ -318,3 +342,23 @@ def test_cli_evaluate_random_two_states(tmp_path, capsys):
     assert "unknown policy" in capsys.readouterr().err
     assert main(["evaluate", "--task", "unjam", "--policy", "fixed:0.01", "--n-extrap", "3", "--out", ""]) == 2
     assert "--n-extrap" in capsys.readouterr().err
+
+
+def test_gap_closed_hand_made_and_undefined_without_a_gap():
+    """(H_bf - H) / (H_bf - H_or) on hand-made heats; NaN (printed "—") when the oracle spends no
+    less than the best fixed amplitude."""
+    from agents.baselines import Episode
+    from agents.evaluate_random import _cell, gap_closed
+
+    def eps(heats):
+        return [[Episode(i, True, h, 1, 0.0, 0.0, 10.0, False) for i, h in enumerate(heats)]]
+
+    best, oracle, pol = eps([10.0, 12.0]), eps([8.0, 8.0]), eps([9.0, 9.0])  # gap 3, closed 2
+    g = gap_closed(pol, best, oracle, n_boot=200)
+    assert g["gap"] == 3.0 and abs(g["gap_closed"] - 2.0 / 3.0) < 1e-12
+    assert g["gap_closed_ci"][0] <= g["gap_closed"] <= g["gap_closed_ci"][1]
+    none = gap_closed(pol, oracle, best, n_boot=200)  # "oracle" costlier than "best fixed"
+    assert np.isnan(none["gap_closed"]) and none["gap"] == -3.0
+    s = {"n_seeds": 1, "success_rate": 1.0, "success_rate_ci": [1.0, 1.0], "mean_heat": 9.0, "mean_heat_ci": [9.0, 9.0],
+         "median_heat": 9.0, "median_heat_ci": [9.0, 9.0], "half_cycles": 1.0}
+    assert _cell(s, none)[-1] == "—"
