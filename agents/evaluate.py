@@ -552,6 +552,9 @@ def learning_curves(run_dirs: list[str]) -> list[dict]:
         out.append({"run": str(d), "algo": run.get("args", {}).get("algo", "?"),
                     "task": run.get("args", {}).get("task", "?"), "seed": run.get("args", {}).get("seed"),
                     "observation": run.get("env_kwargs", {}).get("observation", "full"),
+                    # a run on another bank file (the pairs experiment's subsets): its file name
+                    "bank": Path(run["env_kwargs"]["bank_file"]).stem if run.get("env_kwargs", {}).get("bank_file")
+                    else "",
                     "wall_s": run.get("wall_s"), "timesteps": z["timesteps"].tolist(),
                     "mean_heat": z["heat"].mean(axis=1).tolist(), "success_rate": z["success"].mean(axis=1).tolist()})
     return out
@@ -565,11 +568,12 @@ def plot_learning_curves(curves: list[dict], path: str, title: str = "") -> None
     import matplotlib.pyplot as plt
 
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4))
-    groups = sorted({(c["algo"], c["task"], c.get("observation", "full")) for c in curves})
+    groups = sorted({(c["algo"], c["task"], c.get("observation", "full"), c.get("bank", "")) for c in curves})
     for c in curves:
-        obs = c.get("observation", "full")
-        col = f"C{groups.index((c['algo'], c['task'], obs)) % 10}"
-        lab = f"{c['algo'].upper()} {c['task']}{' partial' if obs != 'full' else ''} s{c['seed']}"
+        obs, bank = c.get("observation", "full"), c.get("bank", "")
+        col = f"C{groups.index((c['algo'], c['task'], obs, bank)) % 10}"
+        lab = (f"{c['algo'].upper()} {c['task']}{' partial' if obs != 'full' else ''}{' ' + bank if bank else ''}"
+               f" s{c['seed']}")
         a1.plot(c["timesteps"], 100 * np.array(c["success_rate"]), color=col, alpha=0.8, label=lab)
         a2.plot(c["timesteps"], 1e3 * np.array(c["mean_heat"]), color=col, alpha=0.8, label=lab)
     a1.set_xlabel("training steps (half-cycles)")
