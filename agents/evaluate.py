@@ -549,12 +549,11 @@ def learning_curves(run_dirs: list[str]) -> list[dict]:
             continue
         z = np.load(f)
         run = json.loads((Path(d) / "run.json").read_text()) if (Path(d) / "run.json").is_file() else {}
-        out.append({"run": str(d), "algo": run.get("args", {}).get("algo", "?"),
-                    "task": run.get("args", {}).get("task", "?"), "seed": run.get("args", {}).get("seed"),
-                    "observation": run.get("env_kwargs", {}).get("observation", "full"),
+        args, kw = run.get("args", {}), run.get("env_kwargs", {})
+        out.append({"run": str(d), "algo": args.get("algo", "?"), "task": args.get("task", "?"),
+                    "seed": args.get("seed"), "observation": kw.get("observation", "full"),
                     # a run on another bank file (the pairs experiment's subsets): its file name
-                    "bank": Path(run["env_kwargs"]["bank_file"]).stem if run.get("env_kwargs", {}).get("bank_file")
-                    else "",
+                    "bank": Path(kw["bank_file"]).stem if kw.get("bank_file") else "",
                     "wall_s": run.get("wall_s"), "timesteps": z["timesteps"].tolist(),
                     "mean_heat": z["heat"].mean(axis=1).tolist(), "success_rate": z["success"].mean(axis=1).tolist()})
     return out

@@ -267,15 +267,15 @@ def gap_closed(eps, best, oracle, n_boot: int = E.N_BOOT, seed: int = 2) -> dict
     H = E._matrix(eps, "heat").mean(axis=0)
     Hb = E._matrix(best, "heat").mean(axis=0)
     Ho = E._matrix(oracle, "heat").mean(axis=0)
+    den0 = Hb.mean() - Ho.mean()
+    if not den0 > 0:
+        return {"gap_closed": float("nan"), "gap_closed_ci": [float("nan")] * 2, "gap": float(den0)}
     idx = E._boot_idx(H.size, n_boot, seed)
     num = Hb[idx].mean(axis=1) - H[idx].mean(axis=1)
     den = Hb[idx].mean(axis=1) - Ho[idx].mean(axis=1)
     with np.errstate(divide="ignore", invalid="ignore"):
         reps = num / den
     reps = reps[np.isfinite(reps)]
-    den0 = Hb.mean() - Ho.mean()
-    if not den0 > 0:
-        return {"gap_closed": float("nan"), "gap_closed_ci": [float("nan")] * 2, "gap": float(den0)}
     return {"gap_closed": float((Hb.mean() - H.mean()) / den0),
             "gap_closed_ci": E._interval(reps) if reps.size else [float("nan")] * 2,
             "gap": float(den0)}

@@ -306,8 +306,7 @@ def test_grid_runs_skips_and_copies(tmp_path, monkeypatch, capsys):
 
 def test_every_grid_run_has_its_hyperparameters(tmp_path):
     """Each run of the grid (and of the pairs experiment) finds its YAML file, whose env kwargs
-    agree with the run's observation, and the pairs runs train on a subset bank of the shipped
-    eval/extrap sets."""
+    agree with the run's observation, and exactly the pairs runs name a bank file of their own."""
     from agents import grid as G
     from agents.train import hyperparams_path, load_hyperparams, resolve_hyperparams
 
