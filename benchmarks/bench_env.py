@@ -41,22 +41,13 @@ import time
 import numba
 import numpy as np
 
+from common import assert_jit_active
+
 KS = (1, 2, 8, 64)
 MODES = ("raw", "single", "sync", "async", "native", "sb3")
 LABELS = {"raw": "raw half-cycle (Chain.half_cycle)", "single": "gym.make single env (wrappers)",
           "sync": "SyncVectorEnv", "async": "AsyncVectorEnv", "native": "native SliderChainVectorEnv",
           "sb3": "SB3VecEnv adapter"}
-
-
-def assert_jit_active():
-    from slider_env.physics.driving import run_batch, run_half_cycles
-
-    if numba.config.DISABLE_JIT:
-        raise SystemExit("numba JIT is disabled (NUMBA_DISABLE_JIT): refusing to benchmark the "
-                         "pure-Python fallback")
-    for f in (run_half_cycles, run_batch):
-        if not isinstance(f, numba.core.registry.CPUDispatcher) or not f.signatures:
-            raise SystemExit(f"{f} is not a compiled numba dispatcher")
 
 
 _COMPILE_CODE = """

@@ -28,13 +28,7 @@ from slider_env.physics import layout as L
 from slider_env.physics.driving import run_half_cycles
 from slider_env.simulate import next_target_sign, simulate
 
-
-def assert_jit_active():
-    if numba.config.DISABLE_JIT:
-        raise SystemExit("numba JIT is disabled (NUMBA_DISABLE_JIT): refusing to benchmark the "
-                         "pure-Python fallback")
-    if not isinstance(run_half_cycles, numba.core.registry.CPUDispatcher) or not run_half_cycles.signatures:
-        raise SystemExit("run_half_cycles is not a compiled numba dispatcher")
+from common import assert_jit_active
 
 
 def measure(params, state, two_amp, min_seconds, max_half_cycles):
@@ -75,7 +69,7 @@ def main(argv=None):
     ap.add_argument("--json", help="also write the raw figures to this file")
     a = ap.parse_args(argv)
     warm_up(ChainParams())
-    assert_jit_active()
+    assert_jit_active(run_half_cycles)
     rounds = a.rounds or (1 if a.quick else 3)
     secs = 2.0 if a.quick else 6.0
     plain_secs = 6.0 if a.quick else 30.0  # the plain Verlet at N = 60, 120: a few half-cycles/s

@@ -126,7 +126,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer half-cycles (~1 minute)")
     a = ap.parse_args(argv)
-    from bench_simulator import assert_jit_active
+    from common import assert_jit_active
     from slider_env.chain import warm_up
 
     warm_up(ChainParams())

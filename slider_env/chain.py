@@ -259,6 +259,12 @@ class Chain:
         return float(self._sc[L.SC_THETA])
 
     @property
+    def u_view(self) -> np.ndarray:
+        """The displacements u themselves, without a copy (``state`` copies them, ~3 us): read
+        only, and changed in place by the next half-cycle."""
+        return self._u
+
+    @property
     def xg(self) -> float:
         n = self.params.n_sliders
         return float(self._sc[L.SC_OFFSET] + self._u.mean() + 0.5 * self.params.l0 * (n - 1))

@@ -1,137 +1,32 @@
-"""The ``slider-chain`` command: thin subcommands over the library.
+"""The ``slider-chain`` command line: thin subcommands over the library.
 
-Every subcommand turns a ``ValueError`` (bad input) into a one-line message on stderr and exit
-status 2, without a traceback; a ``RearrangementError`` exits with status 3.
+``main(argv, registrars)`` builds the parser from the physics commands of this package
+(``simulate`` here; ``reproduce``, ``sweep``, ``make-banks``, ``render`` registered by their
+packages' ``cli`` modules) and the ``register(subparsers)`` callables of a higher layer (the
+agents' ``train``, ``evaluate``, ``train-grid``, ``demo``: ``slider_chain_agents.cli.main`` is the
+installed ``slider-chain`` script). Every subcommand turns a ``ValueError`` (bad input) into a
+one-line message on stderr and exit status 2, a missing optional dependency into one line naming
+the extra to install (exit 2), a ``RearrangementError`` into exit status 3; a failed command
+leaves no empty directory its output checks created (``checks``), and a closed pipe on stdout
+(``| head``) ends it quietly, as the Python documentation recommends.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import warnings
-from pathlib import Path
 
-from .params import ChainParams, validate_two_amp
+from .checks import (add_chain_args, check_int, check_memory, check_output_dir, check_output_file, check_seed,
+                     params_from_args)
+from .params import validate_two_amp
 
-
-def _add_chain_args(p: argparse.ArgumentParser, solver_default: str = "exact") -> None:
-    g = p.add_argument_group("chain (defaults: the paper's)")
-    g.add_argument("--n-sliders", type=int, default=30, help="N, number of sliders")
-    g.add_argument("--l0", type=float, default=1000.0, help="spring rest length at theta = 0")
-    g.add_argument("--tan-alpha", type=float, default=0.25, help="slope of the incline")
-    g.add_argument("--mu-s", type=float, default=0.6, help="static friction coefficient")
-    g.add_argument("--mu-d", type=float, default=0.5, help="dynamic friction coefficient")
-    g.add_argument("--solver", default=solver_default, choices=["exact", "verlet", "plain"],
-                   help="rearrangement solver (exact: no time step)")
-    g.add_argument("--dt", type=float, default=1e-3, help="Verlet time step (verlet/plain only)")
-
-
-def params_from_args(a) -> ChainParams:
-    return ChainParams(n_sliders=a.n_sliders, l0=a.l0, tan_alpha=a.tan_alpha, mu_s=a.mu_s,
-                       mu_d=a.mu_d, dt=a.dt, solver=a.solver)
-
-
-# ---------------------------------------------------------------------------- argument checks
-# Every subcommand checks its numeric flags and its output paths before doing any work, so that
-# a bad value or an unwritable path is a one-line error (exit 2) naming the flag, never a
-# traceback after minutes of computation.
-
-#: Largest seed accepted on the command line (numpy's legacy seeding, used by SB3, takes 32 bits).
-SEED_MAX = 2**32 - 1
-
-
-def check_int(flag: str, value, minimum: int | None = None, maximum: int | None = None) -> int:
-    """``value`` as an int within [minimum, maximum], else ``ValueError`` naming ``flag``."""
-    if isinstance(value, bool) or not isinstance(value, int):
-        raise ValueError(f"{flag} must be an integer, got {value!r}")
-    if (minimum is not None and value < minimum) or (maximum is not None and value > maximum):
-        if maximum is None:
-            rng = f">= {minimum}"
-        elif minimum is None:
-            rng = f"<= {maximum}"
-        else:
-            rng = f"with {minimum} <= {flag} <= {maximum}"
-        raise ValueError(f"{flag} must be an integer {rng}, got {value}")
-    return value
-
-
-def check_seed(flag: str, value) -> int:
-    return check_int(flag, value, 0, SEED_MAX)
-
-
-def _probe_dir(flag: str, d: Path, what: str) -> None:
-    from .sweep.store import check_writable_dir
-
-    try:
-        check_writable_dir(d)
-    except OSError as e:
-        raise ValueError(f"{flag}: cannot write {what} in {str(d)!r} ({e.strerror or e})") from None
-
-
-def check_output_file(flag: str, path, suffixes: tuple | None = None, add_suffix: str | None = None,
-                      create_parent: bool = False) -> str:
-    """The file an output flag will write, checked before any work: a known suffix (a path
-    without one gets ``add_suffix``), not a directory, and a parent directory that exists (or,
-    with ``create_parent``, can be created) in which a file can be created. Returns the path
-    that will be written."""
-    if path is None or not str(path).strip():
-        raise ValueError(f"{flag}: give a file name")
-    p = Path(path)
-    if add_suffix and not p.suffix:
-        p = p.with_name(p.name + add_suffix)
-    if suffixes and p.suffix.lower() not in suffixes:
-        raise ValueError(f"{flag} must end in {' or '.join(suffixes)}, got {str(path)!r}")
-    if p.is_dir():
-        raise ValueError(f"{flag}: {str(p)!r} is a directory")
-    parent = p.parent
-    if create_parent:
-        try:
-            parent.mkdir(parents=True, exist_ok=True)
-        except OSError as e:
-            raise ValueError(f"{flag}: cannot create the directory {str(parent)!r} "
-                             f"({e.strerror or e})") from None
-    elif not parent.is_dir():
-        raise ValueError(f"{flag}: the directory {str(parent)!r} does not exist")
-    _probe_dir(flag, parent, f"{str(p.name)!r}")
-    return str(p)
-
-
-def check_output_dir(flag: str, path) -> Path:
-    """An output directory, created if missing and probed for writing, before any work."""
-    if path is None or not str(path).strip():
-        raise ValueError(f"{flag}: give a directory")
-    p = Path(path)
-    if p.exists() and not p.is_dir():
-        raise ValueError(f"{flag}: {str(p)!r} exists and is not a directory")
-    try:
-        p.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise ValueError(f"{flag}: cannot create the directory {str(p)!r} ({e.strerror or e})") from None
-    _probe_dir(flag, p, "files")
-    return p
-
-
-def _available_memory() -> int | None:
-    try:
-        with open("/proc/meminfo") as f:
-            for line in f:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except (OSError, ValueError, IndexError):
-        pass
-    return None
-
-
-def check_memory(flag: str, value: int, bytes_each: int, hint: str = "") -> None:
-    """Refuse a count whose arrays (``value`` x ``bytes_each`` bytes) exceed the free memory."""
-    need = value * bytes_each
-    avail = _available_memory()
-    if avail is not None and need > avail:
-        raise ValueError(f"{flag} {value} needs {need / 2**30:.3g} GiB of memory for its records, "
-                         f"more than the {avail / 2**30:.3g} GiB available{hint}")
-
-
+#: Optional dependencies -> the extra that installs them (``pyproject.toml``).
+EXTRAS = {"zarr": "store", "google_crc32c": "store", "ray": "cluster", "stable_baselines3": "rl",
+          "sb3_contrib": "rl", "torch": "rl", "yaml": "rl", "tensorboard": "rl", "rich": "rl",
+          "matplotlib": "plot", "PIL": "plot", "imageio": "plot", "rl_zoo3": "zoo"}
 # ---------------------------------------------------------------------------- simulate
 def _cmd_simulate(a) -> int:
     import time
@@ -149,7 +44,7 @@ def _cmd_simulate(a) -> int:
     check_memory("--half-cycles", a.half_cycles, 8 * (R_SIZE + params.n_sliders - 1),
                  hint="; record fewer half-cycles (long runs belong in a sweep store, read in parts "
                       "with load_run(..., half_cycles=...))")
-    out = check_output_file("--out", a.out, suffixes=(".npz",), add_suffix=".npz") if a.out else None
+    out = check_output_file("--out", a.out, suffixes=(".npz",), add_suffix=".npz") if a.out is not None else None
     if a.store:
         check_output_dir("--store", a.store)
         # resumable: chunks are committed to the store as they are produced; rerunning the same
@@ -192,7 +87,11 @@ def _cmd_simulate(a) -> int:
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(registrars=()) -> argparse.ArgumentParser:
+    from .envs.cli import register as register_envs
+    from .reproduce.cli import register as register_reproduce
+    from .sweep.cli import register as register_sweep
+
     parser = argparse.ArgumentParser(prog="slider-chain", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
 
@@ -207,32 +106,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--store", help="resumable run: commit chunks to this zarr store as they are "
                    "produced (rerun the same command to continue after an interruption)")
     p.add_argument("--chunk", type=int, default=2000, help="half-cycles per compiled call / commit")
-    _add_chain_args(p)
+    add_chain_args(p)
     p.set_defaults(func=_cmd_simulate)
 
-    for register in _EXTRA_COMMANDS:
+    for register in (register_reproduce, register_sweep, register_envs, *registrars):
         register(sub)
     return parser
-
-
-_EXTRA_COMMANDS: list = []
-
-
-def _register_optional():
-    """Subcommands living in other modules (reproduce, sweep, env, agents) register here."""
-    import importlib
-
-    if _EXTRA_COMMANDS:
-        return
-    for mod in ("slider_env.reproduce.cli", "slider_env.sweep.cli", "slider_env.envs.cli",
-                "slider_env.envs.context_cli", "agents.cli", "slider_env.demo"):
-        try:
-            m = importlib.import_module(mod)
-        except ModuleNotFoundError as e:
-            if e.name and (e.name == mod or mod.startswith(e.name + ".")):
-                continue
-            raise
-        _EXTRA_COMMANDS.append(m.register)
 
 
 def _one_line_warnings(command: str):
@@ -250,18 +129,38 @@ def _one_line_warnings(command: str):
     return show
 
 
-def main(argv=None) -> int:
+def missing_extra(e: ModuleNotFoundError) -> str | None:
+    """The one-line message for a missing optional dependency (None if it is not one)."""
+    top = (e.name or "").split(".")[0]
+    extra = EXTRAS.get(top)
+    if extra is None:
+        return None
+    return f"this command needs the {top!r} package: pip install 'slider-chain[{extra}]'"
+
+
+def main(argv=None, registrars=()) -> int:
+    from . import checks
     from .chain import RearrangementError
 
-    _register_optional()
-    parser = build_parser()
+    parser = build_parser(registrars)
     a = parser.parse_args(argv)
     show = warnings.showwarning
     warnings.showwarning = _one_line_warnings(a.command)
+    checks.forget_created_dirs()
+    ok = False
     try:
-        return int(a.func(a) or 0)
+        status = int(a.func(a) or 0)
+        ok = status == 0
+        sys.stdout.flush()
+        return status
     except ValueError as e:
         print(f"slider-chain {a.command}: error: {e}", file=sys.stderr)
+        return 2
+    except ModuleNotFoundError as e:
+        msg = missing_extra(e)
+        if msg is None:
+            raise
+        print(f"slider-chain {a.command}: error: {msg}", file=sys.stderr)
         return 2
     except RearrangementError as e:
         print(f"slider-chain {a.command}: {e}", file=sys.stderr)
@@ -269,8 +168,17 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print(f"slider-chain {a.command}: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # the reader of stdout went away (e.g. `| head`): point stdout at devnull so that the
+        # interpreter's final flush does not raise again (Python docs, "Note on SIGPIPE")
+        ok = True
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 1
     finally:
         warnings.showwarning = show
+        if not ok:
+            checks.remove_created_dirs()
 
 
 if __name__ == "__main__":

@@ -16,6 +16,11 @@ next ``reset()``; ``set_options`` likewise, used once) - see ``tests/test_sb3_ad
     >>> venv = SB3VecEnv.from_id("SliderChain-v0", num_envs=8)    # doctest: +SKIP
     >>> model = stable_baselines3.PPO("MlpPolicy", venv)          # doctest: +SKIP
 
+Fixed-order starts (evaluation): ``start_order=BankOrder(bank, start, size, K)`` makes sub-env i
+play bank entries start + i, start + i + K, ... (mod the bank's size) in order, restarting at
+every ``reset()``: SB3's ``evaluate_policy`` with n_eval_episodes = m K then plays entries
+start .. start + m K - 1 exactly once each.
+
 ``get_attr`` / ``set_attr`` / ``env_method`` act on the native vector env (one object for all
 sub-envs: ``get_attr`` repeats its attribute per index, ``env_method`` calls the method once and
 repeats the result); ``env_is_wrapped`` is False for every wrapper (wrap the adapter in
@@ -31,13 +36,12 @@ import numpy as np
 from gymnasium.vector import AutoresetMode
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
-from .envs.slider_chain import draw_start
 from .envs.vector import SliderChainVectorEnv
 
 
 def _split_infos(info: dict, num_envs: int) -> list[dict]:
     """Gymnasium's dict of arrays (with ``_key`` masks) -> one dict of Python values per sub-env
-    (a nested dict, e.g. the randomised envs' ``info["context"]``, is split the same way)."""
+    (a nested dict, e.g. ``info["context"]``, is split the same way)."""
     out = [{} for _ in range(num_envs)]
     for k, arr in info.items():
         if k.startswith("_"):
@@ -50,48 +54,55 @@ def _split_infos(info: dict, num_envs: int) -> list[dict]:
     return out
 
 
-def _vector_classes() -> tuple:
-    """The native vector envs the adapter drives (v0's and the randomised envs')."""
-    from .envs.random_vector import RandomChainVectorEnv
+class BankOrder:
+    """Reset options that play the entries of one bank in a fixed order (module docstring)."""
 
-    return (SliderChainVectorEnv, RandomChainVectorEnv)
+    def __init__(self, bank: str, start: int, size: int, num_envs: int):
+        if not (0 <= int(start) < int(size)):
+            raise ValueError(f"the first entry must be in 0..{int(size) - 1}, got {start!r}")
+        self.bank, self.start, self.size, self.num_envs = bank, int(start), int(size), int(num_envs)
+        self.restart()
+
+    def restart(self) -> None:
+        self._next = np.arange(self.num_envs)
+
+    def __call__(self, i: int) -> dict:
+        idx = int((self.start + self._next[i]) % self.size)
+        self._next[i] += self.num_envs
+        return {"bank": self.bank, "index": idx}
 
 
 class SB3VecEnv(VecEnv):
     """SB3 ``VecEnv`` over ``SliderChainVectorEnv`` (see the module docstring).
 
-    Args: ``num_envs``, ``task`` ("unjam" | "position"), ``max_episode_steps`` (default 200, as the
-    registration's ``TimeLimit``), ``render_mode`` ("rgb_array" | "ansi" | None), ``vector_class``
-    (``SliderChainVectorEnv``, default, or ``random_vector.RandomChainVectorEnv`` for the
-    randomised ids; ``from_id`` picks it from the registration) and every keyword argument of the
-    matching single env.
+    Args: ``num_envs``, ``max_episode_steps`` (default 200, as the registration's ``TimeLimit``),
+    ``render_mode`` ("rgb_array" | "ansi" | None), ``start_order`` (None, or a ``BankOrder``
+    giving every episode's reset options) and every keyword argument of ``SliderChainEnv``
+    (``from_id`` takes them from a registered id).
     """
 
-    def __init__(self, num_envs: int = 1, task: str = "unjam", max_episode_steps: int = 200,
-                 render_mode: str | None = None, vector_class=SliderChainVectorEnv, **env_kwargs):
-        if vector_class not in _vector_classes():
-            raise ValueError(f"vector_class must be one of {_vector_classes()}, got {vector_class!r}")
-        self.venv = vector_class(num_envs=num_envs, max_episode_steps=max_episode_steps,
-                                 autoreset_mode=AutoresetMode.DISABLED, render_mode=render_mode,
-                                 task=task, **env_kwargs)
+    def __init__(self, num_envs: int = 1, max_episode_steps: int = 200, render_mode: str | None = None,
+                 start_order: BankOrder | None = None, **env_kwargs):
+        self.venv = SliderChainVectorEnv(num_envs=num_envs, max_episode_steps=max_episode_steps,
+                                         autoreset_mode=AutoresetMode.DISABLED, render_mode=render_mode,
+                                         **env_kwargs)
         super().__init__(self.venv.num_envs, self.venv.single_observation_space,
                          self.venv.single_action_space)
         self._actions = None
+        self.start_order = start_order
 
     @classmethod
     def from_id(cls, env_id: str = "SliderChain-v0", num_envs: int = 1, **kwargs) -> "SB3VecEnv":
         """The adapter for a registered id (its kwargs and max_episode_steps), e.g. SliderChainPosition-v0."""
         import gymnasium as gym
 
-        from .envs.registration import register_envs
+        from .envs.registration import VECTOR_ENTRY_POINT, register_envs
 
         register_envs()
         spec = gym.spec(env_id)
-        classes = {f"{c.__module__}:{c.__name__}": c for c in _vector_classes()}
-        if spec.vector_entry_point not in classes:
+        if spec.vector_entry_point != VECTOR_ENTRY_POINT:
             raise ValueError(f"{env_id!r} is not a slider-chain environment")
         kw = dict(spec.kwargs)
-        kw["vector_class"] = classes[spec.vector_entry_point]
         kw.update(kwargs)
         kw.setdefault("max_episode_steps", spec.max_episode_steps or 200)
         return cls(num_envs=num_envs, **kw)
@@ -99,35 +110,15 @@ class SB3VecEnv(VecEnv):
     # ------------------------------------------------------------------ VecEnv API
     def reset(self) -> VecEnvObs:
         K = self.num_envs
-        v = self.venv
         options = [o if o else None for o in self._options]
-        self._check_reset_arguments(list(self._seeds), options)
-        v._reset_rows(np.arange(K), list(self._seeds), options)
-        v._ready = True
-        self.reset_infos = _split_infos(v._reset_infos(np.ones(K, dtype=bool)), K)
+        if self.start_order is not None:
+            self.start_order.restart()
+            options = [self.start_order(i) for i in range(K)]
+        obs, info = self.venv.reset_rows(np.arange(K), list(self._seeds), options)
+        self.reset_infos = _split_infos(info, K)
         self._reset_seeds()
         self._reset_options()
-        return v._observations()
-
-    def _check_reset_arguments(self, seeds, options) -> None:
-        """Validate every sub-env's seed and reset options before any sub-env is re-drawn, so
-        that a bad one raises ``ValueError`` and leaves every sub-env as it was."""
-        v = self.venv
-        for i, s in enumerate(seeds):
-            if s is not None and (isinstance(s, bool) or not isinstance(s, (int, np.integer)) or s < 0):
-                raise ValueError(f"seed of sub-env {i} must be None or an integer >= 0, got {s!r}")
-        for i, o in enumerate(options):
-            if o is None:
-                continue
-            try:  # the same validation as the reset itself, on a throw-away generator
-                if hasattr(v, "context_of"):  # randomised chains: their own options ("context", ...)
-                    from .envs.random_chain import draw_context_start
-
-                    draw_context_start(lambda: np.random.default_rng(0), v._components, o)
-                else:
-                    draw_start(lambda: np.random.default_rng(0), v.banks, v.default_bank, o, v.params)
-            except ValueError as e:
-                raise ValueError(f"reset options of sub-env {i}: {e}") from None
+        return obs
 
     def step_async(self, actions: np.ndarray) -> None:
         self._actions = actions
@@ -144,7 +135,10 @@ class SB3VecEnv(VecEnv):
             rows = np.flatnonzero(done)
             for i in rows:
                 infos[i]["terminal_observation"] = obs[i].copy()
-            obs, rinfo = self.venv.reset(options={"reset_mask": done})
+            if self.start_order is None:
+                obs, rinfo = self.venv.reset(options={"reset_mask": done})
+            else:
+                obs, rinfo = self.venv.reset_rows(rows, None, [self.start_order(int(i)) for i in rows])
             rsplit = _split_infos(rinfo, K)
             for i in rows:
                 self.reset_infos[i] = rsplit[i]

@@ -13,8 +13,6 @@ def run(argv) -> tuple[int, str, str]:
     (SystemExit) give their exit status too."""
     import slider_env.cli as c
 
-    # main() appends the optional subcommands to a module-level list on every call
-    c._EXTRA_COMMANDS.clear()
     out, err = io.StringIO(), io.StringIO()
     with redirect_stdout(out), redirect_stderr(err), warnings.catch_warnings():
         warnings.simplefilter("always")

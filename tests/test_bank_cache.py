@@ -11,7 +11,6 @@ import pytest
 
 from slider_env.envs import SliderChainEnv
 from slider_env.envs import banks as B
-from slider_env.envs import context_banks as CB
 from slider_env.envs.context import Context, ContextSpace
 from slider_env.params import ChainParams
 
@@ -91,7 +90,7 @@ def test_damaged_v0_cache_is_regenerated_with_a_warning(cache, monkeypatch, dama
 def test_stale_cache_file_for_other_sizes_is_regenerated(cache, monkeypatch):
     SliderChainEnv(**SMALL)
     (f,) = cache.glob("banks-*.npz")
-    banks, phys, meta = B.load_banks(f)
+    banks, space, meta = B.load_banks(f)
     wrong = dataclasses.replace(banks["train"], name="eval")  # 3 eval entries instead of 2
     B.save_banks(f, {"train": banks["train"], "eval": wrong}, ChainParams(**SMALL), 0)
     monkeypatch.setattr(B, "_MEMORY", {})
@@ -130,47 +129,47 @@ SPACE = dict(n_sliders=8, tan_alpha_range=(0.2, 0.3), l0_range=(150.0, 250.0))
 
 @pytest.fixture
 def ccache(cache, monkeypatch):
-    monkeypatch.setattr(CB, "CACHED_SIZES", {"train": 2, "eval": 1, "extrap": 1})
-    monkeypatch.setattr(CB, "_MEMORY", {})
-    monkeypatch.setattr(CB, "_PINNED", {})
+    monkeypatch.setattr(B, "CONTEXT_CACHED_SIZES", {"train": 2, "eval": 1, "extrap": 1})
+    monkeypatch.setattr(B, "_MEMORY", {})
+    monkeypatch.setattr(B, "_PINNED", {})
     return cache
 
 
 @pytest.mark.parametrize("damage", ["truncated", "bad_crc", "garbage"])
 def test_damaged_context_cache_is_regenerated(ccache, monkeypatch, capfd, damage):
     space = ContextSpace(**SPACE)
-    banks = CB.get_context_banks(space)
+    banks = B.get_banks(space)
     assert "generating context banks" in capfd.readouterr().err
     (f,) = ccache.glob("context-banks-*.npz")
     assert {k: len(b) for k, b in banks.items()} == {"train": 2, "eval": 1, "extrap": 1}
     DAMAGES[damage](f)
-    monkeypatch.setattr(CB, "_MEMORY", {})
+    monkeypatch.setattr(B, "_MEMORY", {})
     with pytest.warns(B.BankCacheWarning, match="context-banks-"):
-        again = CB.get_context_banks(space)
+        again = B.get_banks(space)
     for name, b in banks.items():
         for k, a in b.arrays().items():
             assert np.array_equal(a, again[name].arrays()[k]), k
-    monkeypatch.setattr(CB, "_MEMORY", {})
-    monkeypatch.setattr(CB, "make_context_banks", lambda *a, **k: pytest.fail("regenerated a good file"))
-    CB.get_context_banks(space)
+    monkeypatch.setattr(B, "_MEMORY", {})
+    monkeypatch.setattr(B, "make_context_banks", lambda *a, **k: pytest.fail("regenerated a good file"))
+    B.get_banks(space)
 
 
 @pytest.mark.parametrize("damage", ["truncated", "bad_crc"])
 def test_damaged_pinned_state_is_regenerated(ccache, monkeypatch, damage):
     space = ContextSpace(**SPACE)
     ctx = Context(0.22, 180.0, 0.61, 0.5)
-    u, theta, offset = CB.pinned_state(space, ctx, 3)[:3]
+    u, theta, offset = B.pinned_state(space, ctx, 3)[:3]
     (f,) = ccache.glob("context-state-*.npz")
-    monkeypatch.setattr(CB, "_PINNED", {})
-    monkeypatch.setattr(CB, "jammed_state", lambda *a, **k: pytest.fail("regenerated a good file"))
-    u2 = CB.pinned_state(space, ctx, 3)[0]
+    monkeypatch.setattr(B, "_PINNED", {})
+    monkeypatch.setattr(B, "jammed_state", lambda *a, **k: pytest.fail("regenerated a good file"))
+    u2 = B.pinned_state(space, ctx, 3)[0]
     assert np.array_equal(u, u2)
     monkeypatch.undo()
     monkeypatch.setenv("SLIDER_CHAIN_CACHE", str(ccache))
-    monkeypatch.setattr(CB, "_PINNED", {})
+    monkeypatch.setattr(B, "_PINNED", {})
     DAMAGES[damage](f)
     with pytest.warns(B.BankCacheWarning, match="context-state-"):
-        u3, theta3, offset3 = CB.pinned_state(space, ctx, 3)[:3]
+        u3, theta3, offset3 = B.pinned_state(space, ctx, 3)[:3]
     assert np.array_equal(u, u3) and theta3 == theta and offset3 == offset
 
 
@@ -178,17 +177,14 @@ def test_damaged_pinned_state_is_regenerated(ccache, monkeypatch, damage):
 def test_damaged_shipped_bank_is_one_clear_error(tmp_path, monkeypatch, which):
     """A truncated shipped bank file is a ValueError naming the file and how to restore it (not
     a zip traceback, and not a silent regeneration: the shipped banks are data)."""
-    from slider_env.envs import context_banks as CB
-    from slider_env.envs.context import ContextSpace
-
-    mod = B if which == "v0" else CB
-    data = mod.SHIPPED_PATH.read_bytes()
-    bad = tmp_path / mod.SHIPPED_PATH.name
+    key = ("point", "jammed") if which == "v0" else ("box", "jammed")
+    data = B.SHIPPED[key].read_bytes()
+    bad = tmp_path / B.SHIPPED[key].name
     bad.write_bytes(data[: len(data) // 2])
-    monkeypatch.setattr(mod, "SHIPPED_PATH", bad)
-    monkeypatch.setattr(mod, "_MEMORY", {})
+    monkeypatch.setitem(B.SHIPPED, key, bad)
+    monkeypatch.setattr(B, "_MEMORY", {})
     with pytest.raises(ValueError, match=r"unreadable .*restore the shipped file"):
         if which == "v0":
             B.get_banks(ChainParams())
         else:
-            CB.get_context_banks(ContextSpace())
+            B.get_banks(ContextSpace())

@@ -8,14 +8,13 @@ import slider_env.cli as cli
 from slider_env.envs import SliderChainEnv
 from slider_env.envs import banks as B
 from slider_env.params import ChainParams
+from slider_env.envs.context import ContextPoint
 from slider_env.physics import layout as L
 
 @pytest.fixture
 def main(monkeypatch):
-    """slider_env.cli.main; it appends the optional subcommands to a module-level list on every
-    call (a second call in one process would register them twice), so start from an empty one."""
+    """slider_env.cli.main (in this process)."""
     def run(argv):
-        monkeypatch.setattr(cli, "_EXTRA_COMMANDS", [])
         return cli.main(argv)
     return run
 
@@ -28,8 +27,8 @@ def shipped():
 
 
 def test_shipped_banks_content(shipped):
-    banks, phys, meta = shipped
-    assert phys == B.physical_dict(ChainParams())
+    banks, space, meta = shipped
+    assert space == ContextPoint()
     assert meta["version"] == B.BANK_VERSION and meta["seed"] == 0 and meta["warmup"] >= 400
     assert B.SHIPPED_PATH.stat().st_size < 200_000
     assert len(banks["train"]) == 256 and len(banks["eval"]) == 128
@@ -101,8 +100,8 @@ def test_make_banks_cli_and_load(tmp_path, capsys, main):
     rc = main(["make-banks", "--out", str(out), "--seed", "3", "--n-train", "2", "--n-eval", "1",
                "--n-sliders", "6", "--l0", "200"])
     assert rc == 0, capsys.readouterr().err
-    banks, phys, meta = B.load_banks(out)
-    assert len(banks["train"]) == 2 and len(banks["eval"]) == 1 and phys["n_sliders"] == 6
+    banks, space, meta = B.load_banks(out)
+    assert len(banks["train"]) == 2 and len(banks["eval"]) == 1 and space.n_sliders == 6
     assert meta["seed"] == 3 and np.all(banks["train"].entropy[:, 0] == 3)
     env = SliderChainEnv(n_sliders=6, l0=200.0, bank_file=str(out))
     env.reset(seed=0, options={"bank": "eval", "index": 0})

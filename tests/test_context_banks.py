@@ -8,27 +8,26 @@ import numpy as np
 import pytest
 
 import slider_env.cli as cli
+from slider_env.envs import banks as B
 from slider_env.chain import Chain, validate_state
-from slider_env.envs import context_banks as CB
 from slider_env.envs.context import Context, ContextSpace
 from slider_env.envs.observations import tension_bounds
-from slider_env.envs.random_chain import RandomChainEnv
 from slider_env.params import ChainParams
 
 from conftest import SMALL_CONTEXT_SIZES
+from conftest import TWO_AMP_MAX_RANDOM, RandomChainEnv, RandomChainVectorEnv  # noqa: F401
 
 
 @pytest.fixture
 def main(monkeypatch):
     def run(argv):
-        monkeypatch.setattr(cli, "_EXTRA_COMMANDS", [])
         return cli.main(argv)
     return run
 
 
 @pytest.fixture(scope="module")
 def small(context_bank_file):
-    return CB.load_context_banks(context_bank_file)
+    return B.load_banks(context_bank_file)
 
 
 # ---------------------------------------------------------------------------- the space
@@ -163,12 +162,12 @@ def test_feature_bounds_contain_every_envelope_context():
 # ---------------------------------------------------------------------------- banks
 def test_small_bank_content(small):
     banks, space, meta = small
-    assert space == ContextSpace() and meta["version"] == CB.CONTEXT_BANK_VERSION and meta["seed"] == 0
+    assert space == ContextSpace() and meta["version"] == B.CONTEXT_BANK_VERSION and meta["seed"] == 0
     assert {k: len(b) for k, b in banks.items()} == SMALL_CONTEXT_SIZES
     ref = ChainParams().two_amp_critical
     seen = set()
     for name, b in banks.items():
-        assert np.array_equal(b.entropy[:, :3], np.c_[np.zeros(len(b)), np.full(len(b), CB.SET_IDS[name]),
+        assert np.array_equal(b.entropy[:, :3], np.c_[np.zeros(len(b)), np.full(len(b), B.SET_IDS[name]),
                                                       np.arange(len(b))])
         for i in range(len(b)):
             ctx = b.context_of(i)
@@ -187,7 +186,7 @@ def test_entries_regenerate_bit_for_bit(small):
     banks, space, _ = small
     for name, i in (("train", 5), ("eval", 1), ("extrap", 2)):
         b = banks[name]
-        ctx, st, a, nh = CB.regenerate_entry(space, b, i)
+        ctx, st, a, nh = B.regenerate_entry(space, b, i)
         assert ctx == b.context_of(i)
         assert np.array_equal(st.u, b.u[i]) and st.theta == b.theta[i] and st.offset == b.offset[i]
         assert a == b.two_amp0[i] and nh == b.half_cycles[i]
@@ -207,7 +206,7 @@ def test_pool_gives_the_same_entries(small):
     prefix of the fixture's, bit for bit."""
     banks, space, _ = small
     timings = []
-    pool = CB.make_context_banks(space, {"train": 2, "eval": 1, "extrap": 1}, seed=0, workers=2,
+    pool = B.make_context_banks(space, {"train": 2, "eval": 1, "extrap": 1}, seed=0, workers=2,
                                  progress=False, timings=timings)
     for name, b in pool.items():
         for k, a in b.arrays().items():
@@ -220,32 +219,32 @@ def test_sizes_and_seed_validation():
     for sizes, match in (({"train": 0, "eval": 1}, "n_train"), ({"train": 1, "eval": 1, "test": 1}, "test"),
                          ({"train": 1, "eval": 1, "extrap": -1}, "n_extrap")):
         with pytest.raises(ValueError, match=match):
-            CB.make_context_banks(s, sizes, workers=1)
+            B.make_context_banks(s, sizes, workers=1)
     fixed = ContextSpace(tan_alpha_range=(0.25, 0.25), l0_range=(1000.0, 1000.0), friction_gap_range=(0.1, 0.1))
     with pytest.raises(ValueError, match="n_extrap must be 0"):
-        CB.check_sizes({"train": 1, "eval": 1, "extrap": 1}, fixed)
+        B.check_sizes({"train": 1, "eval": 1, "extrap": 1}, fixed)
     with pytest.raises(ValueError, match="seed"):
-        CB.make_context_banks(s, {"train": 1, "eval": 1}, seed=-1, workers=1)
+        B.make_context_banks(s, {"train": 1, "eval": 1}, seed=-1, workers=1)
 
 
 def test_a_context_that_never_jams_is_an_error(monkeypatch):
     from slider_env.envs import banks as B
 
-    monkeypatch.setattr(CB, "MAX_ATTEMPTS", 2)
+    monkeypatch.setattr(B, "MAX_ATTEMPTS", 2)
     proc = dict(B.procedure(), max_extra_half_cycles=5, two_amp0_range=(0.012, 0.013))
     with pytest.raises(ValueError, match="no jammed state for the context"):
-        CB.jammed_state(ContextSpace(), Context(0.25, 1000.0, 0.6, 0.5), (0, 99, 0), proc)
+        B.jammed_state(ContextSpace(), Context(0.25, 1000.0, 0.6, 0.5), (0, 99, 0), proc)
 
 
 def test_cli_make_context_banks(tmp_path, capsys, main):
     out = tmp_path / "c.npz"
-    rc = main(["make-context-banks", "--out", str(out), "--seed", "2", "--n-train", "2", "--n-eval", "1",
+    rc = main(["make-banks", "--context", "random", "--out", str(out), "--seed", "2", "--n-train", "2", "--n-eval", "1",
                "--n-extrap", "1", "--n-sliders", "8", "--l0-range", "150:250", "--workers", "1",
                "--no-progress"])
     assert rc == 0, capsys.readouterr().err
     text = capsys.readouterr().out
     assert "s per entry" in text and "wrote" in text
-    banks, space, meta = CB.load_context_banks(out)
+    banks, space, meta = B.load_banks(out)
     assert space == ContextSpace(n_sliders=8, l0_range=(150.0, 250.0)) and meta["seed"] == 2
     assert {k: len(b) for k, b in banks.items()} == {"train": 2, "eval": 1, "extrap": 1}
     env = RandomChainEnv(n_sliders=8, l0_range=(150.0, 250.0), bank_file=str(out))
@@ -255,7 +254,7 @@ def test_cli_make_context_banks(tmp_path, capsys, main):
     for argv in (["--tan-alpha-range", "0.2:0.6"], ["--n-train", "0"], ["--l0-range", "abc"],
                  ["--out", str(tmp_path / "nodir" / "c.npz")], ["--out", str(tmp_path / "c.txt")],
                  ["--friction-gap-range", "0:0.1"], ["--workers", "0"]):
-        args = ["make-context-banks", "--out", str(out), "--n-train", "1", "--n-eval", "1", "--n-extrap", "0"]
+        args = ["make-banks", "--context", "random", "--out", str(out), "--n-train", "1", "--n-eval", "1", "--n-extrap", "0"]
         args[2] = argv[1] if argv[0] == "--out" else args[2]
         extra = [] if argv[0] == "--out" else argv
         try:
@@ -269,11 +268,11 @@ def test_shipped_file_is_used_once_it_exists(tmp_path, monkeypatch, small, conte
     """Without the shipped file the default ranges fall back to the cache; with it (here: the
     small fixture bank put in its place) the env uses it."""
     monkeypatch.setenv("SLIDER_CHAIN_CACHE", str(tmp_path / "cache"))
-    monkeypatch.setattr(CB, "_MEMORY", {})
-    monkeypatch.setattr(CB, "SHIPPED_PATH", tmp_path / "context_banks.npz")
-    monkeypatch.setattr(CB, "make_context_banks", lambda *a, **k: pytest.fail("generated"))
+    monkeypatch.setattr(B, "_MEMORY", {})
+    monkeypatch.setitem(B.SHIPPED, ("box", "jammed"), tmp_path / "context_banks.npz")
+    monkeypatch.setattr(B, "make_context_banks", lambda *a, **k: pytest.fail("generated"))
     with pytest.raises(pytest.fail.Exception, match="generated"):
-        CB.get_context_banks(ContextSpace())  # no shipped file, empty cache: it would generate
+        B.get_banks(ContextSpace())  # no shipped file, empty cache: it would generate
     (tmp_path / "context_banks.npz").write_bytes(open(context_bank_file, "rb").read())
-    banks = CB.get_context_banks(ContextSpace())
+    banks = B.get_banks(ContextSpace())
     assert np.array_equal(banks["train"].u, small[0]["train"].u)

@@ -8,21 +8,23 @@ import warnings
 import gymnasium as gym
 import numpy as np
 import pytest
+
+from slider_env.envs import banks as B
 from gymnasium.utils.env_checker import data_equivalence
 from gymnasium.utils.env_match import check_environments_match
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from slider_env.chain import ChainState
-from slider_env.envs import context_banks as CB
 from slider_env.envs import register_envs
 from slider_env.envs.context import ContextSpace, context_info
-from slider_env.envs.random_chain import TWO_AMP_MAX_RANDOM, RandomChainEnv
-from slider_env.envs.random_vector import RandomChainVectorEnv
 from slider_env.sb3 import SB3VecEnv
+from conftest import TWO_AMP_MAX_RANDOM, RandomChainEnv, RandomChainVectorEnv  # noqa: F401
+from slider_env.envs.vector import SliderChainVectorEnv
 
 register_envs()
 IDS = ["SliderChainRandom-v0", "SliderChainRandomPosition-v0"]
+V1_IDS = ["SliderChainRandom-v1", "SliderChainRandomPosition-v1"]
 CTX_KEYS = {"tan_alpha", "l0", "mu_s", "mu_d", "two_amp_critical"}
 
 
@@ -33,6 +35,11 @@ def _same(a, b):
 @pytest.fixture
 def bank(context_bank_file):
     return context_bank_file
+
+
+@pytest.fixture(scope="module")
+def settled_bank(settled_bank_file):
+    return settled_bank_file
 
 
 @pytest.fixture(autouse=True)
@@ -55,21 +62,28 @@ def _actions(rng, k):
 def test_registration():
     for env_id, task in zip(IDS, ("unjam", "position")):
         spec = gym.spec(env_id)
-        assert spec.entry_point == "slider_env.envs.random_chain:RandomChainEnv"
-        assert spec.vector_entry_point == "slider_env.envs.random_vector:RandomChainVectorEnv"
-        assert spec.max_episode_steps == 200 and spec.kwargs == {"task": task}
+        assert spec.entry_point == "slider_env.envs.slider_chain:SliderChainEnv"
+        assert spec.vector_entry_point == "slider_env.envs.vector:SliderChainVectorEnv"
+        assert spec.max_episode_steps == 200
+        assert spec.kwargs == {"task": task, "context": "random", "two_amp_max": TWO_AMP_MAX_RANDOM}
     assert gym.spec("SliderChain-v0").kwargs == {"task": "unjam"}  # v0 untouched
 
 
-@pytest.mark.parametrize("env_id", IDS)
+@pytest.mark.parametrize("env_id", IDS + V1_IDS)
 @pytest.mark.parametrize("kw", [{}, {"observation": "partial"}, {"context_obs": True},
                                 {"observation": "partial", "context_obs": True}])
-def test_gymnasium_check_env_warnings_as_errors(env_id, kw, bank):
+def test_gymnasium_check_env_warnings_as_errors(env_id, kw, bank, settled_bank):
+    """No warning from the checker; making a v0 randomised id warns once that it is out of date
+    (Gymnasium's deprecation for an id with a newer version: v1 is the benchmark)."""
     from gymnasium.utils.env_checker import check_env
 
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        env = gym.make(env_id, bank_file=bank, **kw)
+        if env_id.endswith("-v0"):
+            with pytest.warns(DeprecationWarning, match="out of date.*v1"):
+                env = gym.make(env_id, bank_file=bank, **kw)
+        else:
+            env = gym.make(env_id, bank_file=settled_bank, **kw)
         check_env(env.unwrapped, skip_render_check=True)
         env.close()
 
@@ -117,7 +131,7 @@ def test_info_keys_and_types_at_reset_and_every_step(bank):
 
 
 def test_reset_draws_entries_with_their_context(bank):
-    banks, _, _ = CB.load_context_banks(bank)
+    banks, _, _ = B.load_banks(bank)
     env = RandomChainEnv(bank_file=bank)
     seen = set()
     for s in range(30):
@@ -137,7 +151,7 @@ def test_reset_draws_entries_with_their_context(bank):
 
 
 def test_pinning_a_context(bank):
-    banks, _, _ = CB.load_context_banks(bank)
+    banks, _, _ = B.load_banks(bank)
     env = RandomChainEnv(bank_file=bank)
     # the exact context of a bank entry: that entry
     ctx = banks["eval"].context_of(3)
@@ -157,7 +171,7 @@ def test_pinning_a_context(bank):
     assert np.array_equal(o1, o2)
     o3, _ = env.reset(options={"context": new, "state_seed": 1})
     assert env.start_index == 1 and not np.array_equal(o1, o3)
-    assert list((CB.B.cache_dir()).glob("context-state-*.npz"))
+    assert list((B.cache_dir()).glob("context-state-*.npz"))
     # a given state for a context: validated against that context's physics
     env.reset(options={"context": new, "state": st1})
     assert env.start_bank == "state" and np.array_equal(env.chain.state.u, st1.u)
@@ -191,8 +205,10 @@ def test_constructor_validation(bank):
             RandomChainEnv(bank_file=bank, **kw)
     with pytest.raises(ValueError, match="made for"):
         RandomChainEnv(bank_file=bank, n_sliders=20)
-    with pytest.raises(TypeError):
+    with pytest.raises(ValueError, match="mu_s"):
         RandomChainVectorEnv(num_envs=2, bank_file=bank, mu_s=0.6)  # v0's physics kwargs are not ranges
+    with pytest.raises(TypeError):
+        RandomChainVectorEnv(num_envs=2, bank_file=bank, friction=0.6)  # no such keyword
 
 
 # ---------------------------------------------------------------------------- observations
@@ -328,7 +344,7 @@ def test_native_equals_sync_with_autoresets(env_id, kwargs, bank):
     kw = dict(kwargs, max_episode_steps=5, bank_file=bank)
     nat = gym.make_vec(env_id, num_envs=K, **kw)
     syn = gym.make_vec(env_id, num_envs=K, vectorization_mode="sync", **kw)
-    assert isinstance(nat, RandomChainVectorEnv) and isinstance(syn, SyncVectorEnv)
+    assert isinstance(nat, SliderChainVectorEnv) and nat.space.varies and isinstance(syn, SyncVectorEnv)
     assert nat.observation_space == syn.observation_space and nat.action_space == syn.action_space
     assert _same(nat.reset(seed=11), syn.reset(seed=11))
     rng = np.random.default_rng(2)

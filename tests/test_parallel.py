@@ -1,4 +1,4 @@
-"""sweep.parallel: the ordered, deterministic parallel map (local pool, in-process, Ray)."""
+"""slider_env.parallel: the ordered, deterministic parallel map (local pool, in-process, Ray)."""
 
 import itertools
 import math
@@ -7,7 +7,7 @@ import time
 
 import pytest
 
-from slider_env.sweep.parallel import ItemError, ParallelMapError, parallel_imap, parallel_map
+from slider_env.parallel import ItemError, ParallelMapError, parallel_imap, parallel_map
 
 
 def slow_square(x):

@@ -16,10 +16,8 @@ register_envs()
 
 @pytest.fixture
 def main(monkeypatch):
-    """slider_env.cli.main; it appends the optional subcommands to a module-level list on every
-    call (a second call in one process would register them twice), so start from an empty one."""
+    """slider_env.cli.main (in this process)."""
     def run(argv):
-        monkeypatch.setattr(cli, "_EXTRA_COMMANDS", [])
         return cli.main(argv)
     return run
 
@@ -78,7 +76,7 @@ def test_cli_render_gif(tmp_path, capsys, main):
     import imageio.v3 as iio
 
     out = tmp_path / "ep.gif"
-    rc = main(["render", "--task", "unjam", "--policy", "fixed:0.011", "--episodes", "2", "--out", str(out)])
+    rc = main(["render", "--env", "SliderChain-v0", "--policy", "fixed:0.011", "--episodes", "2", "--out", str(out)])
     assert rc == 0 and out.is_file()
     frames = iio.imread(out, index=None)
     assert frames.shape[0] >= 4 and frames.shape[1:3] == (400, 640)
@@ -88,7 +86,7 @@ def test_cli_render_gif(tmp_path, capsys, main):
 
 def test_cli_render_mp4_or_fallback(tmp_path, capsys, main):
     out = tmp_path / "ep.mp4"
-    rc = main(["render", "--task", "position", "--policy", "random", "--out", str(out), "--max-steps", "3"])
+    rc = main(["render", "--env", "SliderChainPosition-v0", "--policy", "random", "--out", str(out), "--max-steps", "3"])
     assert rc == 0
     if _mp4_plugin() is None:
         assert (tmp_path / "ep.gif").is_file() and "imageio-ffmpeg" in capsys.readouterr().err

@@ -262,9 +262,6 @@ def test_cli_errors_and_list(tmp_path, capsys, monkeypatch):
     import slider_env.cli as cli
 
     def main(argv):
-        # cli.main() appends the optional subcommands to a module-level list on every call;
-        # start each call afresh so that several calls in one process do not conflict.
-        monkeypatch.setattr(cli, "_EXTRA_COMMANDS", [])
         return cli.main(argv)
 
     path = str(tmp_path / "c.zarr")

@@ -1,15 +1,13 @@
-"""Gymnasium environments of the slider chain.
+"""Gymnasium environments of the slider chain: one env class configured by its components.
 
-* ``SliderChainEnv`` (``slider_chain``): one thermal half-cycle per step; tasks "unjam" and
-  "position" (``tasks``), full or partial observations (``observations``), jammed start states
-  from banks (``banks``), rendering (``render``).
+* ``SliderChainEnv`` (``slider_chain``): one thermal half-cycle per step, composed of a context
+  space (``context``: ``ContextPoint`` for the paper's chain, ``ContextSpace`` for a box of
+  hidden contexts), a start (``starts``: banks of jammed states, ``banks``), a task (``tasks``),
+  an observation builder (``observations``) and an action decoder (``actions``); rendering
+  (``render``).
 * ``SliderChainVectorEnv`` (``vector``): the native batched vector env (one compiled call per
   step for all chains, NEXT_STEP autoreset).
-* ``RandomChainEnv`` (``random_chain``), ``RandomChainVectorEnv`` (``random_vector``): the
-  randomised chains (physical parameters per episode, hidden), with ``context`` (ranges,
-  ``ContextSpace``) and ``context_banks`` (banks of (context, jammed state) pairs).
-* ``register_envs`` (``registration``): ``SliderChain-v0``, ``SliderChainPosition-v0``,
-  ``SliderChainRandom-v0`` and ``SliderChainRandomPosition-v0``.
+* ``register_envs`` (``registration``): the registered ids.
 * The SB3 adapter is ``slider_env.sb3.SB3VecEnv``.
 
 The names are imported lazily, so ``import slider_env`` (which registers the ids) does not load
@@ -19,11 +17,11 @@ the environment modules until they are used.
 from .registration import register_envs
 
 _LAZY = {
-    "SliderChainEnv": "slider_chain", "SliderChainVectorEnv": "vector", "HEAT_UNIT": "tasks",
-    "UnjamTask": "tasks", "PositionTask": "tasks", "make_task": "tasks",
-    "ObservationBuilder": "observations", "tension_bounds": "observations",
-    "RandomChainEnv": "random_chain", "RandomChainVectorEnv": "random_vector",
-    "ContextSpace": "context", "Context": "context",
+    "SliderChainEnv": "slider_chain", "SliderChainVectorEnv": "vector", "make_components": "slider_chain",
+    "Components": "slider_chain", "HEAT_UNIT": "tasks", "UnjamTask": "tasks", "PositionTask": "tasks",
+    "make_task": "tasks", "ObservationBuilder": "observations", "tension_bounds": "context",
+    "ContextSpace": "context", "ContextPoint": "context", "Context": "context", "BankStart": "starts",
+    "AmplitudeAction": "actions", "Bank": "banks", "get_banks": "banks",
 }
 
 __all__ = ["register_envs", *_LAZY]

@@ -1,10 +1,18 @@
-"""Contexts of the randomised environments: the physical parameters of an episode.
+"""Context spaces: the physical parameters an episode of the environment may have.
 
 A *context* is the tuple (tan_alpha, l0, mu_s, mu_d) of one episode; N (``n_sliders``) is fixed
-per environment. ``ContextSpace`` holds the ranges they are drawn from, validated once, and
-everything derived from them that must not depend on the episode's own context: the sampling,
-the extrapolation envelope, the context features and their bounds, and the fixed tension bounds
-of the observations.
+per environment. The environment takes its physics from a context space (as CARL does), one of:
+
+* ``ContextPoint``: a single context, the chain of ``ChainParams`` (the v0 ids: the paper's
+  parameters). Its tension bound is the chain's own at-rest bound (``tension_bounds``).
+* ``ContextSpace``: a box of ranges (the randomised ids), validated once, with everything derived
+  from it that must not depend on the episode's own context: the sampling, the extrapolation
+  envelope, the context features and their bounds, and the fixed tension bounds of the
+  observations.
+
+Both answer the same questions (``n_sliders``, ``varies``, ``nominal``, ``validate_context``,
+``params_of``, ``tension_bounds``, ``features``, ``feature_bounds``, ``bank_names``,
+``to_dict``), so the environment, its banks and its observations are written once for both.
 
 Ranges (constructor arguments of ``ContextSpace`` and of the randomised envs; each a pair
 (lo, hi) with lo <= hi, lo == hi fixing the parameter):
@@ -16,15 +24,9 @@ Ranges (constructor arguments of ``ContextSpace`` and of the randomised envs; ea
 * ``mu_d_range`` (default (0.5, 0.5), fixed): the dynamic friction coefficient;
 * ``extrap_margin`` (default 0.25): the width of the extrapolation envelope (below).
 
-Why these defaults: they are the ranges issue 12 measured (2A* from 0.0048 to 0.0091 on 60
-random contexts; the one-swing unjamming amplitude stays 1.35-1.37 x 2A* across them, so the
-heat of a context-blind fixed amplitude grows with the spread of 2A*). Over the box,
-2A* = (N / l0) (mu_d cos(alpha) - sin(alpha)) runs from 4.598e-3 (l0 = 1250, tan_alpha = 0.30)
-to 1.1032e-2 (l0 = 800, tan_alpha = 0.20) for N = 30: a factor 2.40, and the eq.-11 creep slope
-l0 (N/2) tan(alpha) / mu_d from 4,800 to 11,250. mu_d is fixed at the paper's 0.5 by default:
-2A* depends on mu_d and alpha nearly only through mu_d - tan(alpha) (times cos(alpha) ~ 0.96-
-0.98), so a mu_d range would mostly repeat the tan_alpha range at a higher generation cost,
-and 0.5 is the value issue 12's measurements used. Any of the four may be given a range.
+Over the default box 2A* = (N / l0) (mu_d cos(alpha) - sin(alpha)) spans 4.598e-3 to
+1.1032e-2 for N = 30 (a factor 2.40) and the eq.-11 creep slope l0 (N/2) tan(alpha) / mu_d spans
+4,800 to 11,250 (the reasons for these ranges are in the documentation's design notes).
 
 Sampling (``sample``): tan_alpha, l0, mu_s - mu_d and mu_d independently uniform in their
 ranges, drawn in that order from the given generator (a fixed range still consumes its draw),
@@ -73,6 +75,8 @@ import numpy as np
 
 from ..params import MIN_FRICTION_GAP, ChainParams
 
+_EPS = float(np.finfo(np.float64).eps)
+
 #: The four parameters of a context, in the order of the bank files' ``context`` arrays.
 CONTEXT_KEYS = ("tan_alpha", "l0", "mu_s", "mu_d")
 #: The sampled coordinates, in the order they are drawn.
@@ -90,6 +94,31 @@ INFO_KEYS = ("tan_alpha", "l0", "mu_s", "mu_d", "two_amp_critical")
 #: derived from the envelope then hold up to ~1e-16 relative, which is rounding (absorbed by the
 #: clip of the tensions; the float32 feature bounds are wider by an ulp of float32).
 GAP_TOL = 1e-12
+
+
+def tension_bounds(params: ChainParams) -> np.ndarray:
+    """b_i: |T_i| <= b_i for every chain of ``params`` at rest (proof: ``observations``)."""
+    m = params.static_threshold
+    s = params.sin_alpha
+    n = params.n_sliders
+    i = np.arange(n - 1, dtype=np.float64)
+    top = i + 1.0
+    bottom = (n - 1) - i
+    hi = np.minimum(top * (m - s), bottom * (m + s))
+    lo = np.minimum(top * (m + s), bottom * (m - s))
+    return np.maximum(hi, lo)
+
+
+def two_amp_critical_tolerance(params: ChainParams) -> float:
+    """Absolute rounding bound of 2A* = (N / l0) (mu_d cos a - sin a) computed another way.
+
+    cos a and sin a from tan a (directly, or through atan) carry a few ulps each; the difference
+    mu_d cos a - sin a amplifies a relative error by (mu_d cos a + sin a) / (mu_d cos a - sin a),
+    and the product and quotient by N / l0 add an ulp each: 16 eps times that factor, relative,
+    covers every evaluation order (2e-15 relative for the paper's chain)."""
+    c, s = params.cos_alpha, params.sin_alpha
+    amp = (params.mu_d * c + s) / (params.mu_d * c - s)
+    return 16.0 * _EPS * (1.0 + amp) * abs(params.two_amp_critical)
 
 
 def _within(v: float, r: tuple[float, float]) -> bool:
@@ -129,12 +158,18 @@ def context_info(params: ChainParams) -> dict:
             "mu_d": float(params.mu_d), "two_amp_critical": float(params.two_amp_critical)}
 
 
+def _real(v) -> bool:
+    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_))
+
+
 def _pair(name: str, value) -> tuple[float, float]:
-    try:
-        lo, hi = value
-        lo, hi = float(lo), float(hi)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a pair (lo, hi) of real numbers with lo <= hi, got {value!r}") from None
+    msg = f"{name} must be a pair (lo, hi) of real numbers with lo <= hi, got {value!r}"
+    if isinstance(value, (str, bytes)) or not hasattr(value, "__len__") or len(value) != 2:
+        raise ValueError(msg)
+    lo, hi = value
+    if not (_real(lo) and _real(hi)):
+        raise ValueError(msg)
+    lo, hi = float(lo), float(hi)
     if not (math.isfinite(lo) and math.isfinite(hi)):
         raise ValueError(f"{name} must be finite, got {value!r}")
     if lo > hi:
@@ -155,9 +190,118 @@ def _affine(v: float, r: tuple[float, float]) -> float:
     return 2.0 * (v - lo) / (hi - lo) - 1.0
 
 
+def _check_two_amp_critical(d: dict, params: ChainParams, name: str) -> None:
+    """A ``two_amp_critical`` given with a context must agree with its other keys up to the
+    rounding of another evaluation order (``two_amp_critical_tolerance``)."""
+    if "two_amp_critical" not in d:
+        return
+    v = d["two_amp_critical"]
+    if not _real(v) or not math.isfinite(float(v)):
+        raise ValueError(f"{name}['two_amp_critical'] must be a finite real number, got {v!r}")
+    tol = two_amp_critical_tolerance(params)
+    if not abs(float(v) - params.two_amp_critical) <= tol:
+        raise ValueError(f"{name}['two_amp_critical'] = {v!r} disagrees with the other keys "
+                         f"(2A* = {params.two_amp_critical!r}, rounding tolerance {tol:.2g})")
+
+
+def parse_context(value, name: str = "options['context']") -> tuple[Context, dict]:
+    """(Context, the given dict) from a dict with the keys ``CONTEXT_KEYS`` (and optionally
+    ``two_amp_critical``, e.g. a copy of ``info["context"]``) or a ``Context``; ``ValueError``
+    naming the key for anything else (the ranges are the space's business)."""
+    if isinstance(value, Context):
+        return value, dict(zip(CONTEXT_KEYS, value.as_tuple()))
+    if not isinstance(value, dict):
+        raise ValueError(f"{name} must be a dict with keys {CONTEXT_KEYS} or a Context, got "
+                         f"{type(value).__name__}")
+    extra = set(value) - set(CONTEXT_KEYS) - {"two_amp_critical"}
+    missing = set(CONTEXT_KEYS) - set(value)
+    if extra or missing:
+        raise ValueError(f"{name} must have the keys {CONTEXT_KEYS} (and optionally "
+                         f"'two_amp_critical'); unknown {sorted(map(str, extra))}, missing {sorted(missing)}")
+    vals = {}
+    for k in CONTEXT_KEYS:
+        v = value[k]
+        if not _real(v):
+            raise ValueError(f"{name}[{k!r}] must be a real number, got {v!r}")
+        if not math.isfinite(float(v)):
+            raise ValueError(f"{name}[{k!r}] must be finite, got {v!r}")
+        vals[k] = float(v)
+    return Context(**vals), dict(value)
+
+
+_PAPER = ChainParams()
+
+
+@dataclass(frozen=True)
+class ContextPoint:
+    """The one-point context space: every episode has the physics of one ``ChainParams``.
+
+    Defaults are the paper's (those of ``ChainParams``). Validated once by ``ChainParams``
+    (``ValueError`` naming the parameter); the env checks N against its solver. The tension
+    bound of the observations is this chain's own at-rest bound, which leaks nothing: there is
+    nothing hidden to leak.
+    """
+
+    n_sliders: int = _PAPER.n_sliders
+    l0: float = _PAPER.l0
+    tan_alpha: float = _PAPER.tan_alpha
+    mu_s: float = _PAPER.mu_s
+    mu_d: float = _PAPER.mu_d
+
+    #: The context does not change between episodes (``info`` carries no "context").
+    varies = False
+    has_extrapolation = False
+    bank_names = ("train", "eval")
+
+    def __post_init__(self):
+        p = ChainParams(n_sliders=self.n_sliders, l0=self.l0, tan_alpha=self.tan_alpha, mu_s=self.mu_s,
+                        mu_d=self.mu_d, solver="plain")
+        for k in CONTEXT_KEYS + ("n_sliders",):
+            object.__setattr__(self, k, getattr(p, k))
+
+    @classmethod
+    def of(cls, params: ChainParams) -> "ContextPoint":
+        return cls(params.n_sliders, params.l0, params.tan_alpha, params.mu_s, params.mu_d)
+
+    @property
+    def context(self) -> Context:
+        return Context(self.tan_alpha, self.l0, self.mu_s, self.mu_d)
+
+    def nominal(self, solver: str = "exact", dt: float = 1e-3) -> ChainParams:
+        """The chain's ``ChainParams`` with the env's solver."""
+        return ChainParams(n_sliders=self.n_sliders, l0=self.l0, tan_alpha=self.tan_alpha, mu_s=self.mu_s,
+                           mu_d=self.mu_d, solver=solver, dt=dt)
+
+    def params_of(self, ctx: Context, solver: str = "exact", dt: float = 1e-3) -> ChainParams:
+        return self.nominal(solver, dt)
+
+    def validate_context(self, value, name: str = "options['context']") -> Context:
+        ctx, d = parse_context(value, name)
+        if ctx != self.context:
+            raise ValueError(f"{name} must be this env's only context {self.context}, got {ctx}")
+        _check_two_amp_critical(d, self.nominal(), name)
+        return ctx
+
+    def tension_bounds(self) -> np.ndarray:
+        return tension_bounds(self.nominal("plain"))
+
+    def features(self, ctx: Context) -> np.ndarray:
+        return np.zeros(len(FEATURE_NAMES))
+
+    def feature_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        one = np.ones(len(FEATURE_NAMES), dtype=np.float32)
+        return -one, one
+
+    def is_default(self) -> bool:
+        return self == ContextPoint()
+
+    def to_dict(self) -> dict:
+        return {"n_sliders": self.n_sliders, **dict(zip(CONTEXT_KEYS, self.context.as_tuple()))}
+
+
 @dataclass(frozen=True)
 class ContextSpace:
-    """The ranges of the contexts of a randomised env and what derives from them (module doc).
+    """A box of contexts and what derives from it (module docstring).
 
     Raises ``ValueError`` naming the argument and its allowed values for an invalid range.
     """
@@ -172,11 +316,10 @@ class ContextSpace:
     def __post_init__(self):
         ChainParams(n_sliders=self.n_sliders, solver="plain")  # validates N (the env checks it against its solver)
         object.__setattr__(self, "n_sliders", int(self.n_sliders))
-        try:
-            m = float(self.extrap_margin)
-        except (TypeError, ValueError):
+        if not _real(self.extrap_margin):
             raise ValueError(f"extrap_margin must be a real number with 0 <= extrap_margin <= 1, "
-                             f"got {self.extrap_margin!r}") from None
+                             f"got {self.extrap_margin!r}")
+        m = float(self.extrap_margin)
         if not (math.isfinite(m) and 0.0 <= m <= 1.0):
             raise ValueError(f"extrap_margin must satisfy 0 <= extrap_margin <= 1, got {self.extrap_margin!r}")
         object.__setattr__(self, "extrap_margin", m)
@@ -211,7 +354,24 @@ class ContextSpace:
             raise ValueError(f"mu_d_range and friction_gap_range must keep mu_s = mu_d + gap <= 10, got "
                              f"{self.mu_d_range!r} and {self.friction_gap_range!r}")
 
+    #: The context is drawn with each episode's start (``info["context"]`` reports it).
+    varies = True
+
     # ------------------------------------------------------------------ ranges
+    @property
+    def bank_names(self) -> tuple:
+        return ("train", "eval", "extrap") if self.has_extrapolation else ("train", "eval")
+
+    def nominal(self, solver: str = "exact", dt: float = 1e-3) -> ChainParams:
+        """The ``ChainParams`` of the box's centre (the env's physics before its first reset)."""
+        R = self.ranges
+        mid = Context(0.5 * sum(R["tan_alpha"]), 0.5 * sum(R["l0"]),
+                      0.5 * sum(R["mu_d"]) + 0.5 * sum(R["friction_gap"]), 0.5 * sum(R["mu_d"]))
+        return mid.params(self.n_sliders, solver, dt)
+
+    def params_of(self, ctx: Context, solver: str = "exact", dt: float = 1e-3) -> ChainParams:
+        return ctx.params(self.n_sliders, solver, dt)
+
     @property
     def ranges(self) -> dict:
         """The training ranges by coordinate (tan_alpha, l0, friction_gap, mu_d)."""
@@ -277,32 +437,10 @@ class ContextSpace:
         return self._inside(ctx, self.envelope)
 
     def validate_context(self, value, name: str = "options['context']") -> Context:
-        """A ``Context`` from a dict (the four keys tan_alpha, l0, mu_s, mu_d; two_amp_critical
-        may be present, e.g. a copy of ``info["context"]``, and must then agree), a sequence of
-        four numbers or a ``Context``; ``ValueError`` naming the key unless it lies in the
-        envelope (``envelope``) and makes valid ``ChainParams``."""
-        if isinstance(value, Context):
-            d = dict(zip(CONTEXT_KEYS, value.as_tuple()))
-        elif isinstance(value, dict):
-            extra = set(value) - set(CONTEXT_KEYS) - {"two_amp_critical"}
-            missing = set(CONTEXT_KEYS) - set(value)
-            if extra or missing:
-                raise ValueError(f"{name} must have the keys {CONTEXT_KEYS} (and optionally "
-                                 f"'two_amp_critical'); unknown {sorted(extra)}, missing {sorted(missing)}")
-            d = dict(value)
-        else:
-            raise ValueError(f"{name} must be a dict with keys {CONTEXT_KEYS} or a Context, got "
-                             f"{type(value).__name__}")
-        vals = {}
-        for k in CONTEXT_KEYS:
-            v = d[k]
-            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
-                raise ValueError(f"{name}[{k!r}] must be a real number, got {v!r}")
-            v = float(v)
-            if not math.isfinite(v):
-                raise ValueError(f"{name}[{k!r}] must be finite, got {v!r}")
-            vals[k] = v
-        ctx = Context(**vals)
+        """A ``Context`` from a dict (``parse_context``) or a ``Context``; ``ValueError`` naming the
+        key unless it lies in the envelope (``envelope``) and makes valid ``ChainParams``."""
+        ctx, d = parse_context(value, name)
+        vals = dict(zip(CONTEXT_KEYS, ctx.as_tuple()))
         E = self.envelope
         for k in ("tan_alpha", "l0", "mu_d"):
             lo, hi = E[k]
@@ -315,9 +453,7 @@ class ContextSpace:
             raise ValueError(f"{name}['mu_s'] - {name}['mu_d'] must lie in the env's envelope "
                              f"[{lo!r}, {hi!r}], got mu_s={ctx.mu_s!r}, mu_d={ctx.mu_d!r} (gap {g!r})")
         params = ctx.params(self.n_sliders)  # ChainParams' own checks (never fails inside the envelope)
-        if "two_amp_critical" in d and d["two_amp_critical"] != params.two_amp_critical:
-            raise ValueError(f"{name}['two_amp_critical'] = {d['two_amp_critical']!r} disagrees with "
-                             f"the other keys (2A* = {params.two_amp_critical!r})")
+        _check_two_amp_critical(d, params, name)
         return ctx
 
     # ------------------------------------------------------------------ derived bounds

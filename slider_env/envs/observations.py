@@ -9,8 +9,9 @@ used (no transcendental functions, no fast-math), so their observations are bit-
 
 Full view (``observation="full"``), dim = (N - 1) + 4::
 
-    [0, N-1)   T_i / b_i, the spring tensions T_i = x_{i+1} - x_i - l0 (1 + theta) over their
-               at-rest bounds b_i (below), clipped to [-1, 1]
+    [0, N-1)   T_i / b_i, the spring tensions T_i = x_{i+1} - x_i - l0 (1 + theta) (the
+               episode's own l0) over bounds b_i that hold for every context of the env's
+               context space (below), clipped to [-1, 1]
     N-1        theta / A_max                       (A_max = two_amp_max / 2)
     N          phase: +1 if the next half-cycle dilates (theta <= 0), -1 if it contracts
     N+1        softsign(jump / D)                  (last centre-of-mass jump; 0 after reset)
@@ -26,7 +27,9 @@ Partial view (``observation="partial"``: what an experimenter sees), dim = H + 3
     H+1        phase
     H+2        softsign(p)
 
-with softsign(y) = y / (1 + |y|) and D the task's target distance.
+with softsign(y) = y / (1 + |y|) and D the task's target distance. With a visible context
+(``context_obs=True``) the five context features (``context.ContextSpace.features``) follow
+either view, within the space's ``feature_bounds``.
 
 Bounds (the Box provably contains every observation):
 
@@ -35,7 +38,10 @@ Bounds (the Box provably contains every observation):
   the top, T_i = sum_{n<=i} (F_n - s), so -(i+1)(m + s) <= T_i <= (i+1)(m - s); summing from the
   bottom, T_i = sum_{n>i} (s - F_n), so -(N-1-i)(m - s) <= T_i <= (N-1-i)(m + s). Hence
   |T_i| <= b_i := max(min((i+1)(m - s), (N-1-i)(m + s)), min((i+1)(m + s), (N-1-i)(m - s))),
-  and b_i > 0 because tan(alpha) < mu_d <= mu_s. Every observation is taken with the chain at
+  and b_i > 0 because tan(alpha) < mu_d <= mu_s (``context.tension_bounds``). The bounds the
+  builder divides by are the context space's (``tension_bounds()``): a one-point space's own
+  b_i, or for a box the maximum of b_i over its envelope (``context``), so that the
+  normalisation never depends on a hidden context. Every observation is taken with the chain at
   rest (after reset and after each half-cycle), so |T_i / b_i| <= 1 up to the solver's at-rest
   tolerance (relative ~1e-12); the clip to [-1, 1] absorbs only that rounding.
 * theta. A validated state has |theta| < 1, and after the first half-cycle |theta| = A <= A_max;
@@ -53,27 +59,15 @@ import numpy as np
 from gymnasium import spaces
 from numba import njit
 
-from ..params import ChainParams
+from .context import FEATURE_NAMES, tension_bounds
 
 OBSERVATION_MODES = ("full", "partial")
+__all__ = ["ObservationBuilder", "OBSERVATION_MODES", "softsign", "tension_bounds"]
 
 
 def softsign(y):
     """y / (1 + |y|): (-inf, inf) -> (-1, 1), odd, slope 1 at 0."""
     return y / (1.0 + np.abs(y))
-
-
-def tension_bounds(params: ChainParams) -> np.ndarray:
-    """b_i: |T_i| <= b_i for every chain at rest (see the module docstring)."""
-    m = params.static_threshold
-    s = params.sin_alpha
-    n = params.n_sliders
-    i = np.arange(n - 1, dtype=np.float64)
-    top = i + 1.0
-    bottom = (n - 1) - i
-    hi = np.minimum(top * (m - s), bottom * (m + s))
-    lo = np.minimum(top * (m + s), bottom * (m - s))
-    return np.maximum(hi, lo)
 
 
 @njit(cache=True)
@@ -110,73 +104,102 @@ def partial_row(hist, theta, x, a_max, scale, p_off, p_sgn, out):
 
 
 @njit(cache=True)
-def full_rows(U, theta, jump, x, inv_b, l0, a_max, scale, p_off, p_sgn, out):
+def full_rows(U, theta, jump, x, inv_b, L0, a_max, scale, p_off, p_sgn, out):
+    """``full_row`` for K chains with per-chain l0 (``out`` [K, >= N + 3])."""
+    n = U.shape[1]
     for k in range(U.shape[0]):
-        full_row(U[k], theta[k], jump[k], x[k], inv_b, l0, a_max, scale, p_off, p_sgn, out[k])
+        full_row(U[k], theta[k], jump[k], x[k], inv_b, L0[k], a_max, scale, p_off, p_sgn, out[k, :n + 3])
 
 
 @njit(cache=True)
 def partial_rows(hist, theta, x, a_max, scale, p_off, p_sgn, out):
+    h = hist.shape[1]
     for k in range(hist.shape[0]):
-        partial_row(hist[k], theta[k], x[k], a_max, scale, p_off, p_sgn, out[k])
+        partial_row(hist[k], theta[k], x[k], a_max, scale, p_off, p_sgn, out[k, :h + 3])
 
 
 class ObservationBuilder:
     """Builds observation rows (``build`` for K chains, ``build_one`` for one); ``space`` is the
-    single-env Box. Both call the same compiled row functions, so they agree bit for bit."""
+    single-env Box. Both call the same compiled row functions, so they agree bit for bit.
 
-    def __init__(self, mode: str, params: ChainParams, task, two_amp_max: float, history: int = 8):
+    Args: ``mode`` ("full" | "partial"), ``n_sliders``, ``task`` (for D and the progress
+    feature), ``two_amp_max``, ``history`` (H, partial view), ``bounds`` (the tension bounds
+    b_i, [N - 1]: ``space.tension_bounds()``), ``features`` (None, or the (low, high) float32
+    bounds of the context features appended to every row: a visible context).
+
+    ``layout`` names the entries: "tensions", "history", "features" (slices, or None),
+    "theta", "phase", "jump" (None in the partial view: the newest history entry), "progress".
+    """
+
+    def __init__(self, mode: str, n_sliders: int, task, two_amp_max: float, history: int = 8,
+                 bounds=None, features=None):
         if mode not in OBSERVATION_MODES:
             raise ValueError(f"observation must be one of {OBSERVATION_MODES}, got {mode!r}")
         if isinstance(history, bool) or not isinstance(history, (int, np.integer)) or not (1 <= history <= 1024):
             raise ValueError(f"history must be an integer with 1 <= history <= 1024, got {history!r}")
         self.mode = mode
         self.history = int(history)
-        self.n = params.n_sliders
-        self.l0 = float(params.l0)
+        self.n = int(n_sliders)
         self.task = task
         self.scale = float(task.target_distance)
         # progress p = (p_off + p_sgn * x) / D: x / D (unjam) or (D - x) / D (position)
         self.p_off, self.p_sgn = task.progress_affine()
         self.a_max = 0.5 * float(two_amp_max)
-        self.bounds = tension_bounds(params)
+        self.bounds = np.asarray(bounds, dtype=np.float64)
+        if self.bounds.shape != (self.n - 1,):
+            raise ValueError(f"bounds must have shape ({self.n - 1},), got {self.bounds.shape}")
         self.inv_bounds = 1.0 / self.bounds
         th = np.float32(1.0 / self.a_max)
         if mode == "full":
             m = self.n - 1
-            self.dim = m + 4
-            high = np.ones(self.dim, dtype=np.float32)
-            high[m] = th
+            self.base_dim = m + 4
             self.i_theta = m
-            self.labels = [f"T{i}/b{i}" for i in range(m)] + ["theta/A_max", "phase", "jump", "progress"]
+            labels = [f"T{i}/b{i}" for i in range(m)] + ["theta/A_max", "phase", "jump", "progress"]
+            layout = {"tensions": slice(0, m), "history": None, "theta": m, "phase": m + 1, "jump": m + 2}
         else:
             h = self.history
-            self.dim = h + 3
-            high = np.ones(self.dim, dtype=np.float32)
-            high[h] = th
+            self.base_dim = h + 3
             self.i_theta = h
-            self.labels = [f"jump[t-{h - 1 - k}]" for k in range(h)] + ["theta/A_max", "phase", "progress"]
-        self.space = spaces.Box(-high, high, dtype=np.float32)
+            labels = [f"jump[t-{h - 1 - k}]" for k in range(h)] + ["theta/A_max", "phase", "progress"]
+            layout = {"tensions": None, "history": slice(0, h), "theta": h, "phase": h + 1, "jump": None}
+        high = np.ones(self.base_dim, dtype=np.float32)
+        high[self.i_theta] = th
+        low = -high
+        layout["progress"] = self.base_dim - 1
+        self.context_obs = features is not None
+        if self.context_obs:
+            flo, fhi = features
+            low = np.concatenate([low, np.asarray(flo, dtype=np.float32)])
+            high = np.concatenate([high, np.asarray(fhi, dtype=np.float32)])
+            labels += [f"context:{k}" for k in FEATURE_NAMES]
+            layout["features"] = slice(self.base_dim, self.base_dim + len(FEATURE_NAMES))
+        else:
+            layout["features"] = None
+        self.dim = int(low.size)
+        self.labels = labels
+        self.layout = layout
+        self.space = spaces.Box(low.astype(np.float32), high.astype(np.float32), dtype=np.float32)
 
-    def build(self, U, theta, jump, x, hist) -> np.ndarray:
-        """Rows for K chains: U [K, N], theta, jump, x [K], hist [K, H] -> float32 [K, dim]."""
+    def build(self, U, theta, jump, x, hist, L0, FEATS=None) -> np.ndarray:
+        """Rows for K chains: U [K, N], theta, jump, x, L0 [K], hist [K, H], FEATS [K, 5] ->
+        float32 [K, dim]."""
         out = np.empty((U.shape[0], self.dim), dtype=np.float32)
         if self.mode == "full":
-            full_rows(U, theta, jump, x, self.inv_bounds, self.l0, self.a_max, self.scale,
-                      self.p_off, self.p_sgn, out)
+            full_rows(U, theta, jump, x, self.inv_bounds, L0, self.a_max, self.scale, self.p_off, self.p_sgn, out)
         else:
             partial_rows(hist, theta, x, self.a_max, self.scale, self.p_off, self.p_sgn, out)
+        if self.context_obs:
+            out[:, self.base_dim:] = FEATS
         return out
 
-    def build_one(self, u, theta: float, jump: float, x: float, hist) -> np.ndarray:
-        """One row: u [N], scalars, hist [H] -> float32 [dim]."""
+    def build_one(self, u, theta: float, jump: float, x: float, hist, l0: float, feats=None) -> np.ndarray:
+        """One row: u [N], scalars, hist [H], feats [5] -> float32 [dim]."""
         out = np.empty(self.dim, dtype=np.float32)
         if self.mode == "full":
-            full_row(u, theta, jump, x, self.inv_bounds, self.l0, self.a_max, self.scale,
-                     self.p_off, self.p_sgn, out)
+            full_row(u, theta, jump, x, self.inv_bounds, l0, self.a_max, self.scale, self.p_off, self.p_sgn,
+                     out[:self.base_dim])
         else:
-            partial_row(hist, theta, x, self.a_max, self.scale, self.p_off, self.p_sgn, out)
+            partial_row(hist, theta, x, self.a_max, self.scale, self.p_off, self.p_sgn, out[:self.base_dim])
+        if self.context_obs:
+            out[self.base_dim:] = feats
         return out
-
-    def tensions(self, U, theta) -> np.ndarray:
-        return (U[:, 1:] - U[:, :-1]) - self.l0 * theta[:, None]

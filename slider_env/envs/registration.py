@@ -1,19 +1,10 @@
 """Registration of the environments with Gymnasium (1.x has no plugin entry points).
 
-``register_envs()`` registers, once per process (calling it again is a no-op):
-
-* ``SliderChain-v0``: ``SliderChainEnv(task="unjam")``;
-* ``SliderChainPosition-v0``: ``SliderChainEnv(task="position")``;
-
-each with ``entry_point`` (``gym.make``: the single env in ``TimeLimit``/``OrderEnforcing``/
-``PassiveEnvChecker``), ``vector_entry_point`` (``gym.make_vec``: the native
-``SliderChainVectorEnv``) and ``max_episode_steps=200``; and the randomised chains (physical
-parameters drawn per episode, hidden from the agent: ``random_chain.RandomChainEnv``):
-
-* ``SliderChainRandom-v0``: ``RandomChainEnv(task="unjam")``;
-* ``SliderChainRandomPosition-v0``: ``RandomChainEnv(task="position")``;
-
-with the native ``random_vector.RandomChainVectorEnv`` as vector entry point.
+``register_envs()`` registers every id once per process (calling it again is a no-op), each
+with ``entry_point`` ``SliderChainEnv`` (``gym.make``: the single env in ``TimeLimit`` /
+``OrderEnforcing`` / ``PassiveEnvChecker``), ``vector_entry_point`` ``SliderChainVectorEnv``
+(``gym.make_vec``: the native vector env) and ``max_episode_steps=200``. An id is a set of
+constructor arguments (``ENV_IDS``): one env class, configured by its components.
 ``import slider_env`` calls it.
 """
 
@@ -24,18 +15,22 @@ import gymnasium as gym
 ENTRY_POINT = "slider_env.envs.slider_chain:SliderChainEnv"
 VECTOR_ENTRY_POINT = "slider_env.envs.vector:SliderChainVectorEnv"
 MAX_EPISODE_STEPS = 200
-ENV_IDS = {"SliderChain-v0": "unjam", "SliderChainPosition-v0": "position"}
-RANDOM_ENTRY_POINT = "slider_env.envs.random_chain:RandomChainEnv"
-RANDOM_VECTOR_ENTRY_POINT = "slider_env.envs.random_vector:RandomChainVectorEnv"
-RANDOM_ENV_IDS = {"SliderChainRandom-v0": "unjam", "SliderChainRandomPosition-v0": "position"}
+#: The ids and their constructor arguments.
+ENV_IDS = {
+    "SliderChain-v0": {"task": "unjam"},
+    "SliderChainPosition-v0": {"task": "position"},
+    "SliderChainRandom-v0": {"task": "unjam", "context": "random", "two_amp_max": 0.03},
+    "SliderChainRandomPosition-v0": {"task": "position", "context": "random", "two_amp_max": 0.03},
+    "SliderChainRandom-v1": {"task": "unjam", "context": "random", "start": "settled", "two_amp_max": 0.03},
+    "SliderChainRandomPosition-v1": {"task": "position", "context": "random", "start": "settled",
+                                     "two_amp_max": 0.03},
+}
 
 
 def register_envs() -> None:
-    """Register the v0 ids and the randomised ones (idempotent)."""
-    for ids, entry, vector_entry in ((ENV_IDS, ENTRY_POINT, VECTOR_ENTRY_POINT),
-                                     (RANDOM_ENV_IDS, RANDOM_ENTRY_POINT, RANDOM_VECTOR_ENTRY_POINT)):
-        for env_id, task in ids.items():
-            if env_id in gym.registry:
-                continue
-            gym.register(id=env_id, entry_point=entry, vector_entry_point=vector_entry,
-                         max_episode_steps=MAX_EPISODE_STEPS, kwargs={"task": task})
+    """Register every id of ``ENV_IDS`` (idempotent)."""
+    for env_id, kwargs in ENV_IDS.items():
+        if env_id in gym.registry:
+            continue
+        gym.register(id=env_id, entry_point=ENTRY_POINT, vector_entry_point=VECTOR_ENTRY_POINT,
+                     max_episode_steps=MAX_EPISODE_STEPS, kwargs=dict(kwargs))

@@ -1,11 +1,11 @@
 """Rendering of the slider-chain environments: RGB frames (PIL), ANSI lines, a matplotlib window.
 
 ``draw_frame(fd)`` draws one frame (uint8 [400, 640, 3], ~1-2 ms) from an env's
-``frame_data()``: the incline at its true angle with the N sliders as blocks, evenly spaced
+``frame_data()`` (a ``Frame``): the incline at its true angle with the N sliders as blocks, evenly spaced
 (slider n at its index) and shifted along the incline by their displacement since reset,
 magnified so that a displacement of D moves a block by one spacing; the springs and blocks are
 coloured by tension (springs: T_i / b_i, blocks: the mean over their springs; blue compressed,
-red stretched, white unstressed; b_i are the at-rest bounds of ``observations``). A ruler below
+red stretched, white unstressed; b_i are the bounds of the observation, ``observations``). A ruler below
 shows the centre-of-mass displacement x against the target (unjam: D; position: the window
 [D - delta, D + delta]). Text: task, step, start state, theta, the step's 2A, jump, x, heat of the
 step and in total, reward and rearrangements.
@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -31,6 +32,33 @@ import numpy as np
 WIDTH = 640
 HEIGHT = 400
 _FONT = None
+
+
+@dataclass
+class Frame:
+    """What a frame shows (``frame_data()`` of the single and the vector env)."""
+
+    step: int
+    u: np.ndarray            # displacements of the sliders (x_n = n l0 + u_n + offset)
+    offset: float
+    theta: float
+    p0: np.ndarray           # positions u + offset at reset (the blocks move by the difference)
+    tensions: np.ndarray     # T_i
+    bounds: np.ndarray       # the observation's tension bounds b_i (colour scale)
+    params: object           # the episode's ChainParams
+    task: object
+    two_amp_max: float
+    displacement: float
+    jump: float
+    heat: float
+    heat_total: float
+    two_amp: float
+    rearrangements: int
+    reward: float
+    reset: bool              # no half-cycle since the reset
+    start: tuple             # (bank, index)
+    is_success: bool | None  # None for tasks without success
+    quiescent: bool
 
 
 class DisplayUnavailableError(RuntimeError):

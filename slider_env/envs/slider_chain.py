@@ -1,266 +1,278 @@
-"""``SliderChainEnv``: one thermal half-cycle of the slider chain per step.
+"""``SliderChainEnv``: one thermal half-cycle of the slider chain per step, for every id.
 
-Registered as ``SliderChain-v0`` (task "unjam") and ``SliderChainPosition-v0`` (task
-"position") by ``slider_env.envs.registration.register_envs``.
+The env composes typed components (as gym-electric-motor does), each injectable as an instance:
+the *context space* (``context``: the physics an episode may have, CARL style), the *start*
+(``starts.BankStart``), the *task* (``tasks``: reward and termination), the *observation
+builder* (``observations``) and the *action decoder* (``actions``). ``make_components`` builds and
+validates them once; the single env and the native vector env (``vector``) share them.
 """
 
 from __future__ import annotations
 
+import copy
 import math
-import os
-from types import SimpleNamespace
+from dataclasses import dataclass
 
 import gymnasium as gym
 import numpy as np
-from gymnasium import spaces
 
-from ..chain import Chain, ChainState, RearrangementError
-from ..params import TWO_AMP_MAX, ChainParams
+from ..chain import Chain, ChainState, RearrangementError, validate_state
+from ..params import ChainParams
 from ..physics import layout as L
-from ..physics.driving import centre_of_mass, recentre
+from ..physics.driving import centre_of_mass
 from ..records import REST_THRESHOLD
-from .banks import BANK_NAMES, get_banks, validate_start_state
+from .actions import AmplitudeAction, action_for_two_amp, check_two_amp_max  # noqa: F401 (re-exported)
+from .context import INFO_KEYS as CONTEXT_INFO_KEYS
+from .context import Context, ContextPoint, ContextSpace, context_info
 from .observations import ObservationBuilder
-from .tasks import HEAT_UNIT, make_task
+from .render import Frame
+from .starts import BankStart
+from .tasks import Task, make_task
 
-#: Default largest peak-to-peak amplitude 2A_max of an action.
+#: Default largest peak-to-peak amplitude 2A_max of an action (the registrations of the
+#: randomised ids set their own).
 TWO_AMP_MAX_DEFAULT = 0.02
-#: Smallest 2A_max accepted: the observation bound of theta / A_max is 1 / A_max (float32).
-TWO_AMP_MAX_MIN = 1e-6
-#: Keys ``reset`` accepts in ``options``.
-RESET_OPTIONS = ("bank", "index", "state")
-#: Info keys of every step and reset (plus "is_success" for "position").
+#: Info keys of every step and reset (plus "is_success" for "position", and "context" when the
+#: context varies).
 INFO_KEYS = ("jump", "heat", "work", "dissipation", "rearrangements", "theta", "two_amp",
              "displacement", "heat_total", "quiescent")
+#: The keyword arguments of each constructor group (a flat keyword refines its group).
+GROUPS = {
+    "context": ("n_sliders", "l0", "tan_alpha", "mu_s", "mu_d", "tan_alpha_range", "l0_range",
+                "friction_gap_range", "mu_d_range", "extrap_margin"),
+    "solver": ("dt",),
+    "task": ("target_distance", "delta", "heat_unit", "progress_bonus", "success_bonus"),
+    "observation": ("history", "context_obs"),
+    "action": ("two_amp_max",),
+    "start": ("bank", "bank_file"),
+}
+POINT_KEYS = ("n_sliders", "l0", "tan_alpha", "mu_s", "mu_d")
+BOX_KEYS = ("n_sliders", "tan_alpha_range", "l0_range", "friction_gap_range", "mu_d_range", "extrap_margin")
+CONTEXTS = ("paper", "random")
+#: Every keyword argument of ``SliderChainEnv`` and ``SliderChainVectorEnv`` besides render_mode.
+ENV_KWARGS = ("task", "context", "solver", "observation", "action", "start") + tuple(
+    k for g in GROUPS.values() for k in g)
+
+
+@dataclass(frozen=True)
+class Components:
+    """The validated parts of an env: the context space, the nominal ``ChainParams`` (the space's
+    centre with the env's solver), task, observation builder, action decoder and start."""
+
+    space: object
+    params: ChainParams
+    task: Task
+    observer: ObservationBuilder
+    action: AmplitudeAction
+    start: BankStart
+
+    @property
+    def varies(self) -> bool:
+        return bool(self.space.varies)
+
+
+def _space(context, kw: dict):
+    if isinstance(context, (ContextPoint, ContextSpace)):
+        if kw:
+            raise ValueError(f"context is a {type(context).__name__} instance: give its parameters there, "
+                             f"not as {sorted(kw)}")
+        return context
+    if context == "paper" or context is None:
+        bad = set(kw) - set(POINT_KEYS)
+        if bad:
+            raise ValueError(f"{sorted(bad)} are ranges of context='random'; context='paper' takes "
+                             f"{POINT_KEYS}")
+        return ContextPoint(**kw)
+    if context == "random":
+        bad = set(kw) - set(BOX_KEYS)
+        if bad:
+            raise ValueError(f"{sorted(bad)} are parameters of context='paper'; context='random' takes "
+                             f"{BOX_KEYS} (physical parameters are drawn per episode)")
+        return ContextSpace(**kw)
+    raise ValueError(f"context must be one of {CONTEXTS}, a ContextPoint or a ContextSpace, got {context!r}")
+
+
+def make_components(task="unjam", *, context="paper", solver="exact", observation="full", action=None,
+                    start="jammed", **kwargs) -> Components:
+    """Validate the constructor arguments (groups and their flat keywords, ``GROUPS``) and build
+    the components; ``ValueError`` naming the argument and its allowed values, ``TypeError`` for
+    an unknown keyword."""
+    known = {k for g in GROUPS.values() for k in g}
+    unknown = set(kwargs) - known
+    if unknown:
+        raise TypeError(f"unexpected keyword argument(s) {sorted(unknown)}")
+    group = {name: {k: kwargs[k] for k in keys if k in kwargs} for name, keys in GROUPS.items()}
+    space = _space(context, group["context"])
+    if not isinstance(solver, str):
+        raise ValueError(f"solver must be a string, got {solver!r}")
+    params = space.nominal(solver, group["solver"].get("dt", 1e-3))  # validates solver, dt and N for it
+    if isinstance(task, Task):
+        if group["task"]:
+            raise ValueError(f"task is a Task instance: give {sorted(group['task'])} to it, not to the env")
+        task_obj = task
+    else:
+        t = group["task"]
+        task_obj = make_task(task, t.get("target_distance"), t.get("delta", 1.0), t.get("heat_unit", 0.01),
+                             t.get("progress_bonus", 10.0), t.get("success_bonus", 10.0))
+    if isinstance(action, AmplitudeAction):
+        if group["action"]:
+            raise ValueError("action is an AmplitudeAction instance: give two_amp_max to it")
+        act = action
+    elif action is None:
+        act = AmplitudeAction(group["action"].get("two_amp_max", TWO_AMP_MAX_DEFAULT))
+    else:
+        raise ValueError(f"action must be None or an AmplitudeAction, got {action!r}")
+    ctx_obs = group["observation"].get("context_obs", False)
+    if not isinstance(ctx_obs, (bool, np.bool_)):
+        raise ValueError(f"context_obs must be True or False, got {ctx_obs!r}")
+    if not isinstance(observation, str):
+        raise ValueError(f"observation must be 'full' or 'partial', got {observation!r}")
+    observer = ObservationBuilder(observation, space.n_sliders, task_obj, act.two_amp_max,
+                                  group["observation"].get("history", 8), space.tension_bounds(),
+                                  space.feature_bounds() if ctx_obs else None)
+    if isinstance(start, BankStart):
+        if group["start"]:
+            raise ValueError(f"start is a BankStart instance: give {sorted(group['start'])} to it")
+        if start.space != space:
+            raise ValueError("start was made for another context space than the env's")
+        st = start
+    elif isinstance(start, str):
+        st = BankStart(space, params.solver, params.dt, start, **group["start"])
+    else:
+        raise ValueError(f"start must be 'jammed', 'settled' or a BankStart, got {start!r}")
+    return Components(space, params, task_obj, observer, act, st)
+
+
+def adopt(env, c: Components) -> None:
+    """Give an env (single or vector) the components' parts as attributes: ``components``,
+    ``space``, ``params`` (nominal), ``task``, ``observer``, ``action``, ``start``, ``two_amp_max``,
+    ``banks`` and ``default_bank``."""
+    env.components = c
+    env.space, env.params, env.task, env.observer, env.action, env.start = (
+        c.space, c.params, c.task, c.observer, c.action, c.start)
+    env.two_amp_max = c.action.two_amp_max
+    env.banks, env.default_bank = c.start.banks, c.start.default_bank
+
+
+def reset_info(theta: float, has_success: bool) -> dict:
+    info = {"jump": 0.0, "heat": 0.0, "work": 0.0, "dissipation": 0.0, "rearrangements": 0,
+            "theta": theta, "two_amp": 0.0, "displacement": 0.0, "heat_total": 0.0, "quiescent": True}
+    if has_success:
+        info["is_success"] = False
+    return info
 
 
 class SliderChainEnv(gym.Env[np.ndarray, np.ndarray]):
-    """A frictional slider chain on an incline; each step is one thermal half-cycle.
+    r"""A frictional slider chain on an incline; each step is one thermal half-cycle.
 
     ## Description
 
-    N sliders (default 30) joined by N - 1 springs rest on an incline (tan(alpha) = 0.25) with
-    static/dynamic friction mu_s = 0.6, mu_d = 0.5 (Eur. Phys. J. E 37:112 (2014)). A thermal dilation theta sets the springs' rest length
-    l0 (1 + theta). Each step drives theta monotonically to the next target, quasi-statically,
-    with the simulator's exact event-driven solver (``solver="exact"``, no time step); the sliders
-    slip and stick, and the chain creeps downhill by ratcheting. One step is exactly one
-    ``Chain.half_cycle`` of the simulator.
-
-    The environment composes three parts (as in gym-electric-motor): the *physical system*
-    (``slider_env.chain.Chain``), the *task* (``tasks.UnjamTask`` / ``tasks.PositionTask``:
-    reward and termination) and the *observation builder* (``observations.ObservationBuilder``).
+    N sliders joined by N - 1 springs rest on an incline (tan(alpha)) with static/dynamic
+    friction mu_s >= mu_d (Eur. Phys. J. E 37:112 (2014)). A thermal dilation theta sets the
+    springs' rest length l0 (1 + theta). Each step drives theta monotonically to the next target,
+    quasi-statically, with the simulator's exact event-driven solver (``solver="exact"``, no time
+    step): the sliders slip and stick, and the chain creeps downhill by ratcheting. One step is
+    exactly one ``Chain.half_cycle``. The physics of an episode comes from the context space:
+    the paper's chain (``context="paper"``: N = 30, l0 = 1000, tan_alpha = 0.25, mu_s = 0.6,
+    mu_d = 0.5) or a box of contexts (``context="random"``), one drawn with each start and hidden
+    unless ``context_obs=True``. Critical amplitude 2A* = (N / l0)(mu_d cos(alpha) - sin(alpha));
+    far above it the creep per half-cycle is l0 (N / 2)(tan(alpha) / mu_d)(2A - 2A*) (eq. 11).
 
     ## Action Space
 
-    ``Box(-1, 1, shape=(1,), float32)``, mapped affinely to the peak-to-peak amplitude
-    2A = (a + 1) / 2 * two_amp_max, 2A in [0, two_amp_max] (default two_amp_max = 0.02). The
-    half-cycle drives theta to +A if the previous one was a contraction (theta <= 0, also at
-    theta = 0) and to -A if it was a dilation (theta > 0): the same alternation as the
-    fixed-amplitude protocol of ``simulate``. An action outside [-1, 1], NaN or infinite, or of
-    a shape other than (1,), raises ``ValueError``: nothing is clipped. (SB3 clips its Box
-    actions to the bounds itself.) ``action_for_two_amp(2A)`` gives the action of an amplitude.
+    ``Box(-1, 1, shape=(1,), float32)``: 2A = (a + 1) / 2 * two_amp_max (``actions``). The
+    half-cycle drives theta to +A if the previous one was a contraction (theta <= 0) and to -A
+    after a dilation. Invalid actions raise ``ValueError`` (no clipping).
+    ``action_for_two_amp(2A)`` gives the action of an amplitude.
 
     ## Observation Space
 
-    A float32 ``Box`` of order-one entries with finite bounds that provably contain every
-    observation; the layout and the proof are in ``slider_env.envs.observations``. In short,
-    full view (default, dim N + 3 = 33): the N - 1 spring tensions over their exact at-rest
-    bounds (in [-1, 1]), theta / A_max (bounded by 1 / A_max since |theta| < 1; at most 1 after
-    the first step), the phase (+1: the next half-cycle dilates, -1: it
-    contracts), softsign(last jump / D) and softsign(x / D) (unjam; x is the centre-of-mass
-    displacement since reset) or softsign((D - x) / D) (position: the distance left to the
-    window's centre), softsign(y) = y / (1 + |y|). ``observation="partial"`` (dim H + 3,
-    ``history`` H = 8) shows only what an experimenter sees: the last H centre-of-mass jumps,
-    theta / A_max, the phase and the displacement (distance left) feature.
+    float32 ``Box`` with finite bounds that provably contain every observation
+    (``observations``). Full view (default, dim N + 3): the N - 1 spring tensions over bounds
+    that hold for every context of the space, theta / A_max, the phase (+1: the next half-cycle
+    dilates), softsign(last jump / D) and softsign(progress) (unjam: x / D; position: (D - x) / D).
+    Partial view (``observation="partial"``, dim H + 3): the last H jumps, theta / A_max, phase,
+    progress. ``context_obs=True`` appends five context features (``context``).
 
     ## Rewards
 
-    In units of one temperature swing of ``heat_unit`` = ``HEAT_UNIT`` = 0.01. The heat-like cost
-    of a step is its swing heat_t = |theta_new - theta_old| (the first swing from the start
-    state's theta = +-A0 costs A0 + A); x_t is the centre-of-mass displacement since reset.
+    In units of one temperature swing of heat_unit = 0.01; heat_t = |theta_t - theta_{t-1}|,
+    x_t the centre-of-mass displacement since reset (``tasks``):
 
-    * "unjam" (``SliderChain-v0``; D = ``target_distance`` = 10, B = ``progress_bonus`` = 10)::
+    * unjam (D = 10, B = 10): r_t = -heat_t / heat_unit + B (min(x_t, D) - min(x_{t-1}, D)) / D;
+    * position (D = 20, delta = 1, B = S = 10), phi(x) = min(x, D - delta) / (D - delta):
+      r_t = -heat_t / heat_unit + B (phi(x_t) - phi(x_{t-1})) + S [D - delta <= x_t <= D + delta]
+      - S [x_t > D + delta].
 
-          r_t = -heat_t / heat_unit + B * (min(x_t, D) - min(x_{t-1}, D)) / D
-
-      terminated when x_t >= D.
-    * "position" (``SliderChainPosition-v0``; D = 20, delta = 1, B = 10,
-      S = ``success_bonus`` = 10), phi(x) = min(x, D - delta) / (D - delta)::
-
-          r_t = -heat_t / heat_unit + B * (phi(x_t) - phi(x_{t-1}))
-                + S * [D - delta <= x_t <= D + delta] - S * [x_t > D + delta]
-
-      terminated on landing in the window (success, ``info["is_success"] = True``) or on
-      passing beyond it (failure).
-
-    Both are ``truncated`` at ``max_episode_steps`` = 200 (``TimeLimit`` from the registration;
-    the native vector env counts the steps itself).
-
-    **Why the optimum is the task's objective.** x_0 = 0, and the progress terms are
-    differences of a potential, so over an episode of T steps with total heat
-    H = sum_t heat_t they telescope:
-
-    * unjam: R = B min(x_T, D) / D - H / heat_unit. Every successful episode (x_T >= D) returns
-      exactly B - H / heat_unit: among successful policies the return orders them by heat alone,
-      and the optimum is the minimal-heat one. A failing episode returns
-      B x_T / D - H / heat_unit: it forfeits B (1 - x_T / D). Doing nothing (a = -1 throughout)
-      still pays the first swing A0 (theta goes from +-A0 to 0) and returns about -0.36, while
-      one swing of 2A ~ 0.011 from a jammed state (heat A0 + A ~ 0.0092, 0.92 reward units)
-      creeps about 7500 (0.0092 - 2A*) ~ 14 > D and returns ~ 9.1. Creep is cheap next to
-      its bonus: eq. 11 (creep ~ 7500 (s - 2A*) for a swing s > 2A*) means heat per unit of creep
-      ~ s / (7500 (s - 2A*)) ~ 0.04 reward units at s ~ 0.01, and a marginal 1 / 7500 per unit
-      (0.013 reward units) vs the B / D = 1 reward unit each unit of creep earns up to D; so a
-      near miss is always improved by a slightly larger swing, and stopping short of D is never
-      optimal.
-    * position: R = B phi(x_T) + S [landed] - S [beyond] - H / heat_unit. Success returns
-      B + S - H / heat_unit = 20 - H / heat_unit; passing beyond returns B - S - H / heat_unit =
-      -H / heat_unit (B = S by default): strictly worse than doing nothing, whose heat (A0) is
-      smaller than any overshooting swing's (A0 + A). Truncation short of the window returns
-      at most B - H / heat_unit. So success beats every failure by at least S minus the heat
-      difference, among successes the least heat wins, and a reckless big swing (a = +1:
-      swing ~ 0.0137, creep ~ 48 > D + delta) scores below doing nothing.
-    * With a discount gamma < 1 (e.g. PPO's 0.99) the potential terms no longer telescope
-      exactly (shaping would need gamma phi(x') - phi(x)); episodes last a few steps, so the
-      bias is of order (1 - gamma) B, small next to the bonuses.
+    A successful episode returns B - H / heat_unit (unjam) or B + S - H / heat_unit (position),
+    H its total heat: among successes the least heat wins.
 
     ## Starting State
 
-    A jammed chain drawn (with ``self.np_random``) from a bank of states shipped with the
-    package (``slider_env/data/banks.npz``, see ``banks``): each entry was cycled at
-    2A0 ~ U(0.0070, 0.0074) (jammed/intermittent; 2A* = 7.276e-3) for >= 400 half-cycles from a
-    seeded initial state and then stayed quiescent (|jump| < 0.7) for 10 consecutive
-    half-cycles; theta is left at +-A0. There are 256 "train" and 128 held-out "eval" entries
-    with disjoint seeds. ``reset(options=...)``:
-
-    * ``{"bank": "eval"}`` draws from the eval bank (default: the constructor's ``bank``,
-      "train");
-    * ``{"bank": "eval", "index": i}`` starts from entry i (no random draw);
-    * ``{"state": s}`` starts from a given ``ChainState`` or dict (u, theta[, offset]),
-      validated: shape (N,), finite, -1 < theta < 1, every slider at rest
-      (|F_n| <= mu_s cos(alpha)); ``ValueError`` otherwise. Unknown keys raise ``ValueError``.
-
-    For physical parameters other than the paper's a bank (64 + 32 entries) is generated on
-    first use with the same procedure and cached on disk (``banks.get_banks``); ``bank_file``
-    gives an explicit bank file.
+    A jammed chain from the env's banks (``banks``; ``starts`` lists the reset options): "train"
+    (default), held-out "eval" and, for a box, "extrap" (contexts just outside the training
+    ranges). ``start="jammed"`` leaves theta at +-A0 where the jamming protocol left it;
+    ``start="settled"`` carries the chain by the physics to theta = 0 first.
 
     ## Episode End
 
-    See Rewards. ``info`` (Python types) at every step: jump, heat, work (driving work),
-    dissipation (friction), rearrangements, theta, two_amp (the action's 2A), displacement (x,
-    cumulative), heat_total (cumulative), quiescent (|jump| < 0.7) and, for "position",
-    is_success. ``reset`` returns the same keys (zeros; quiescent True; theta the start theta).
-    Rewards are Python floats, ``terminated``/``truncated`` Python bools.
-
-    ## What to expect
-
-    Qualitatively, as reported by an independent simulator (this simulator's own numbers are
-    measured by ``agents/evaluate.py``; they are not targets to tune the env to):
-
-    * One swing s = |theta_new - theta_old| creeps about 7500 (s - 2A*) (eq. 11 with the swing in
-      place of 2A) when s > 2A*, but in steps: from a given jammed state the first-swing
-      displacement is a staircase in the amplitude whose steps differ from state to state.
-    * unjam (D = 10): heat per unit of creep falls monotonically with the swing, so a single
-      swing that reaches D is close to optimal; a fixed amplitude around 2A ~ 0.011 does it from
-      the jammed states, and choosing the amplitude per state (the staircase's best step, a bound
-      on any policy) saves only a few per cent of the heat.
-    * position (D = 20, delta = 1): because of the staircase no fixed amplitude lands on much more
-      than about two thirds of the jammed states; feedback that inverts eq. 11 (for the distance
-      left d = D - x: swing s = 2A* + d / 7500, i.e. 2A = 2 (s - |theta|)) succeeds more often, at
-      far less heat, but not always: doing better requires reading the spring profile (the full
-      observation).
-
-    Measured with this simulator (``make agents-evaluate``, exact solver version 2; 128 eval-bank
-    states in fixed order, selections made on the 256 train states; heat = sum of swings per
-    episode, failures counted with the heat they spent; 95 % bootstrap CIs in
-    ``agents/results/``):
-
-    * unjam: the best fixed amplitude is 2A = 0.01066 (the smallest that reaches D in one swing
-      from almost every state): mean heat 9.02e-3, 1.01 half-cycles; the eq.-11 rule (safety
-      1.18) 9.83e-3 (its median, 8.85e-3, is lower, but a few states need more swings); the
-      tension heuristic 8.99e-3 (-0.3 %); the per-state best fixed amplitude (a bound: it has
-      tried every amplitude on the state) 8.51e-3, i.e. 5.6 % below the best fixed amplitude. The
-      per-state optimum (std 2.5e-4 in 2A) is barely predictable from the start observation:
-      cross-validated R^2 <= 0.03 (``agents.evaluate.threshold_predictability``).
-    * position: the fixed amplitude with the highest success rate is 2A = 0.00744 (80 % on the
-      eval bank, by ~49 sub-critical half-cycles, heat 0.362); the cheapest fixed amplitude
-      within 15 points of it, one well-aimed swing at 2A = 0.0126, lands 67 % of the states
-      with heat 11.1e-3 (no fixed amplitude lands more than ~70 % in one swing); the eq.-11 rule
-      (safety 0.93) lands 94 % with heat 18.6e-3 (it aims short and corrects); the tension
-      heuristic 92 % with 17.1e-3; the per-state bound lands 100 % with 12.0e-3.
-    * learned (PPO, SAC; 3 seeds each, README "Evaluation of the agents"): unjam SAC 8.97e-3
-      (-0.5 %), PPO 9.13e-3 (+1.2 %); position SAC 94 % at 22.0e-3, PPO 88 % at 18.5e-3.
+    unjam terminates when x >= D; position on landing in [D - delta, D + delta] (success,
+    ``info["is_success"]``) or on passing beyond it (failure). Truncation at 200 steps
+    (``TimeLimit`` of the registration). ``info`` (Python types): jump, heat, work,
+    dissipation, rearrangements, theta, two_amp, displacement, heat_total, quiescent, is_success
+    (position) and, when the context varies, context {tan_alpha, l0, mu_s, mu_d,
+    two_amp_critical} (the episode's true parameters: for evaluation, not for the policy).
 
     ## Arguments
 
-    ``task`` ("unjam" | "position"); physical parameters ``n_sliders``, ``l0``, ``tan_alpha``,
-    ``mu_s``, ``mu_d`` (``ChainParams``; invalid values raise its ``ValueError``); ``solver``
-    ("exact" default, "verlet", "plain") and ``dt`` (Verlet); ``target_distance`` (D; default 10
-    for unjam, 20 for position), ``delta`` (window half-width, position only), ``two_amp_max``
-    (0 < 2A_max < 2), ``heat_unit``, ``progress_bonus`` (B), ``success_bonus`` (S, position only);
-    ``observation`` ("full" | "partial"), ``history`` (H, partial view); ``bank`` (default bank of
-    reset, "train" | "eval"), ``bank_file`` (explicit bank file); ``render_mode``
-    ("rgb_array", "ansi", "human": a matplotlib window, which needs a display; on a headless
-    machine it raises ``render.DisplayUnavailableError`` at construction).
+    Grouped (``GROUPS``; each group accepts an instance, and flat keywords refine it):
+    ``task`` ("unjam" | "position" | a ``Task``; target_distance, delta, heat_unit,
+    progress_bonus, success_bonus), ``context`` ("paper" | "random" | a ``ContextPoint`` or
+    ``ContextSpace``; n_sliders, l0, tan_alpha, mu_s, mu_d or the ranges and extrap_margin),
+    ``solver`` ("exact" | "verlet" | "plain"; dt), ``observation`` ("full" | "partial";
+    history, context_obs), ``action`` (an ``AmplitudeAction``; two_amp_max), ``start``
+    ("jammed" | "settled" | a ``BankStart``; bank, bank_file), ``render_mode`` ("human",
+    "rgb_array", "ansi").
 
-    ## Determinism, copies
-
-    Same seed (and options), same episode, bit for bit. The env pickles (``SubprocVecEnv``,
-    ``AsyncVectorEnv``) and ``copy.deepcopy`` gives an independent copy (no shared state).
+    ``get_state()`` / ``set_state(d)`` copy and restore everything that determines the
+    episode's future (validated like a reset); ``copy.deepcopy(env)`` shares only the read-only
+    banks.
 
     ## Vectorized environment
 
-    ``gym.make_vec("SliderChain-v0", num_envs=K)`` (and ``"SliderChainPosition-v0"``) returns
-    ``vector.SliderChainVectorEnv``: all K chains advance by one half-cycle in one compiled call
-    (numba ``prange`` over the chains), ``NEXT_STEP`` autoreset (declared in its metadata, as
-    Gymnasium's ``CartPoleVectorEnv``); observations, rewards and flags equal ``SyncVectorEnv``
-    over this env bit for bit (``tests/test_vector_env.py``). ``slider_env.sb3.SB3VecEnv`` wraps
-    it for stable-baselines3 (``terminal_observation``, ``TimeLimit.truncated``).
+    ``gym.make_vec(id, num_envs=K)`` gives ``vector.SliderChainVectorEnv``: the K chains advance
+    in one compiled call; observations, rewards, flags and infos equal ``SyncVectorEnv`` over this
+    env bit for bit. ``slider_env.sb3.SB3VecEnv`` adapts it for stable-baselines3.
 
     ## Version History
 
-    * v0: initial version (2026-12): tasks "unjam" and "position", exact event-driven solver,
-      full and partial observations, train/eval banks of jammed states (bank version in
-      ``banks.BANK_VERSION``).
-
-    ## Decisions (lead)
-
-    heat_unit 0.01; next target +A after a contraction (theta <= 0), -A after a dilation; rewards
-    as above with B = S = 10; observation bounds by exact at-rest tension bounds; banks as above;
-    the exact solver by default; NEXT_STEP autoreset in the native vector env
-    (``vector.SliderChainVectorEnv``); SB3 adapter ``slider_env.sb3.SB3VecEnv``.
+    * v1 (``SliderChainRandom-v1``, ``SliderChainRandomPosition-v1``): the randomised tasks with
+      settled starts (theta = 0 at reset, whatever the context; the shipped bank
+      ``context_banks_settled.npz``): nothing at reset but the tensions depends on the context.
+      The benchmark of the randomised tasks.
+    * v0: tasks unjam and position on the paper's chain; the randomised ids with jammed starts
+      (theta = +-A0 at reset, and 2A0 is 0.962-1.017 x the context's 2A*: theta reveals 2A* of
+      the hidden context to every observation; kept bit for bit, superseded by v1).
     """
 
     metadata = {"render_modes": ["human", "rgb_array", "ansi"], "render_fps": 4}
 
-    def __init__(self, task: str = "unjam", *, n_sliders: int = 30, l0: float = 1000.0,
-                 tan_alpha: float = 0.25, mu_s: float = 0.6, mu_d: float = 0.5, solver: str = "exact",
-                 dt: float = 1e-3, target_distance: float | None = None, delta: float = 1.0,
-                 two_amp_max: float = TWO_AMP_MAX_DEFAULT, heat_unit: float = HEAT_UNIT,
-                 progress_bonus: float = 10.0, success_bonus: float = 10.0, observation: str = "full",
-                 history: int = 8, bank: str = "train", bank_file=None, render_mode: str | None = None):
-        c = make_components(task=task, n_sliders=n_sliders, l0=l0, tan_alpha=tan_alpha, mu_s=mu_s,
-                            mu_d=mu_d, solver=solver, dt=dt, target_distance=target_distance,
-                            delta=delta, two_amp_max=two_amp_max, heat_unit=heat_unit,
-                            progress_bonus=progress_bonus, success_bonus=success_bonus,
-                            observation=observation, history=history, bank=bank, bank_file=bank_file)
-        self._init_components(c, render_mode)
-
-    def _init_components(self, c: SimpleNamespace, render_mode) -> None:
-        """Set the env up from validated components (``make_components``; subclasses pass their own)."""
+    def __init__(self, task="unjam", *, context="paper", solver="exact", observation="full", action=None,
+                 start="jammed", render_mode: str | None = None, **kwargs):
+        c = make_components(task, context=context, solver=solver, observation=observation, action=action,
+                            start=start, **kwargs)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, "
                              f"got {render_mode!r}")
-        self.params: ChainParams = c.params
-        self.task = c.task
-        self.observer: ObservationBuilder = c.observer
-        self.two_amp_max = c.two_amp_max
-        self.banks = c.banks
-        self.default_bank = c.default_bank
+        adopt(self, c)
         self.render_mode = render_mode
-        self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
-        self.observation_space = self.observer.space
+        self.action_space = c.action.space
+        self.observation_space = c.observer.space
         self.chain = Chain(self.params, seed=0)
-        self._hist = np.zeros((1, self.observer.history))
+        self.context: Context | None = None
+        self._ctx_info = None
+        self._features = np.zeros(5)
+        self._hist = np.zeros((1, c.observer.history))
         self._ready = False
         self._viewer = None
         self.start_bank = None
@@ -280,31 +292,43 @@ class SliderChainEnv(gym.Env[np.ndarray, np.ndarray]):
         self._steps = 0
         self._hist[:] = 0.0
         self._last = None
+        self._p0 = None
+
+    def _set_context(self, ctx: Context, params: ChainParams) -> None:
+        if params != self.params:
+            self.chain.set_params(params)
+            self.params = params
+        self.context = ctx
+        if self.space.varies:
+            self._ctx_info = context_info(params)
+            self._features = self.space.features(ctx)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        u, sc, bank, index = self._draw_start(options)
+        d = self.start.draw(lambda: self.np_random, options)
+        self._set_context(d.context, d.params)
+        u, sc = d.u, d.sc
         self.chain.set_state(ChainState(u, float(sc[L.SC_THETA]), float(sc[L.SC_OFFSET])), validate=False)
         self._clear_episode()
         self._xg0 = float(centre_of_mass(u, sc, self.params.l0))
         self._p0 = u + sc[L.SC_OFFSET]
-        self.start_bank, self.start_index = bank, index
+        self.start_bank, self.start_index = d.bank, d.index
         self._ready = True
         info = reset_info(float(sc[L.SC_THETA]), self.task.has_success)
+        self._add_context(info)
         self._last = (None, 0.0, info)
         if self.render_mode == "human":
             self.render()
         return self._observation(), info
 
-    def _draw_start(self, options):
-        """(u, sc, bank, index) of a reset (``draw_start``; a subclass may also change the physics)."""
-        return draw_start(lambda: self.np_random, self.banks, self.default_bank, options, self.params)
+    def _add_context(self, info: dict) -> None:
+        if self.space.varies:
+            info["context"] = dict(self._ctx_info)
 
     def step(self, action):
         if not self._ready:
             raise gym.error.ResetNeeded("Cannot call SliderChainEnv.step before calling reset()")
-        a = _action_value(action)
-        two_amp = (a + 1.0) * 0.5 * self.two_amp_max
+        two_amp = self.action.decode(action)
         amp = 0.5 * two_amp
         target = amp if self.chain.theta <= 0.0 else -amp
         try:
@@ -329,6 +353,7 @@ class SliderChainEnv(gym.Env[np.ndarray, np.ndarray]):
                 "quiescent": bool(abs(rec["jump"]) < REST_THRESHOLD)}
         if self.task.has_success:
             info["is_success"] = bool(success)
+        self._add_context(info)
         reward = float(reward)
         self._last = (rec, reward, info)
         if self.render_mode == "human":
@@ -336,29 +361,123 @@ class SliderChainEnv(gym.Env[np.ndarray, np.ndarray]):
         return self._observation(), reward, bool(terminated), False, info
 
     def _observation(self) -> np.ndarray:
-        # the chain's own arrays, read only (Chain.state would copy them: ~3 us per step)
-        return self.observer.build_one(self.chain._u, float(self.chain._sc[L.SC_THETA]), self._jump,
-                                       self._x, self._hist[0])
+        return self.observer.build_one(self.chain.u_view, self.chain.theta, self._jump, self._x, self._hist[0],
+                                       self.params.l0, self._features)
 
-    # ------------------------------------------------------------------ helpers
+    def observation(self) -> np.ndarray:
+        """The current observation (what the last ``reset`` or ``step`` returned)."""
+        if not self._ready:
+            raise gym.error.ResetNeeded("Cannot observe SliderChainEnv before calling reset()")
+        return self._observation()
+
     def action_for_two_amp(self, two_amp: float) -> np.ndarray:
         """The action (float32, shape (1,)) whose amplitude is (the float32 rounding of) 2A."""
-        return action_for_two_amp(two_amp, self.two_amp_max)
+        return self.action.encode(two_amp)
 
-    def frame_data(self) -> SimpleNamespace:
-        """What the renderers draw (see ``render``)."""
+    # ------------------------------------------------------------------ state copies
+    _EPISODE = ("_xg0", "_x", "_heat_total", "_jump", "_steps", "_hist", "_p0", "_ready", "start_bank",
+                "start_index", "_last")
+    _STATE_KEYS = frozenset(("context", "u", "theta", "offset", "np_random") + _EPISODE)
+
+    def get_state(self) -> dict:
+        """A deep copy of everything that determines the episode's future: the context, the
+        chain's state, the episode's counters, the start and the generator's state."""
+        if self.context is None:
+            raise gym.error.ResetNeeded("Cannot call SliderChainEnv.get_state before calling reset()")
+        st = self.chain.state
+        d = {"context": self.context, "u": st.u, "theta": st.theta, "offset": st.offset,
+             "np_random": copy.deepcopy(self.np_random.bit_generator.state)}
+        for k in self._EPISODE:
+            d[k] = copy.deepcopy(getattr(self, k))
+        return d
+
+    def set_state(self, state: dict) -> None:
+        """Restore a ``get_state`` dict: the env then continues exactly as it did from there.
+
+        Everything is validated before anything changes, with the rules of ``reset``: the keys,
+        the context (in the space), the chain's state (shape (N,), finite, -1 < theta < 1, at
+        rest for the context's physics, within the position range), the displacement (equal to
+        the chain's centre of mass minus the reset's, to 1e-6), the counters (steps >= 0, heat
+        >= 0, finite), the history's shape and the generator's state; ``ValueError`` otherwise.
+        """
+        if not isinstance(state, dict) or set(state) != self._STATE_KEYS:
+            raise ValueError("set_state needs a dict returned by get_state (keys "
+                             f"{sorted(self._STATE_KEYS)})")
+        ctx = self.space.validate_context(state["context"], "state['context']")
+        params = self.start.params_of(ctx)
+        for k in ("theta", "offset", "_xg0", "_x", "_heat_total", "_jump"):
+            v = state[k]
+            if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, float, np.integer, np.floating)) \
+                    or not math.isfinite(float(v)):
+                raise ValueError(f"state[{k!r}] must be a finite real number, got {v!r}")
+        st = validate_state(ChainState(state["u"], float(state["theta"]), float(state["offset"])), params,
+                            name="state")
+        if state["_heat_total"] < 0:
+            raise ValueError(f"state['_heat_total'] must be >= 0, got {state['_heat_total']!r}")
+        steps = state["_steps"]
+        if isinstance(steps, (bool, np.bool_)) or not isinstance(steps, (int, np.integer)) or steps < 0:
+            raise ValueError(f"state['_steps'] must be an integer >= 0, got {steps!r}")
+        hist = np.asarray(state["_hist"])
+        if hist.shape != self._hist.shape or hist.dtype.kind != "f" or not np.all(np.isfinite(hist)):
+            raise ValueError(f"state['_hist'] must be a finite float array of shape {self._hist.shape}")
+        p0 = np.asarray(state["_p0"])
+        if p0.shape != (params.n_sliders,) or p0.dtype.kind != "f" or not np.all(np.isfinite(p0)):
+            raise ValueError(f"state['_p0'] must be a finite float array of shape ({params.n_sliders},)")
+        sc = np.zeros(L.SC_SIZE)
+        sc[L.SC_THETA], sc[L.SC_OFFSET] = st.theta, st.offset
+        x = float(centre_of_mass(st.u, sc, params.l0)) - float(state["_xg0"])
+        if not abs(x - float(state["_x"])) <= 1e-6 * max(1.0, abs(x)):
+            raise ValueError(f"state['_x'] = {state['_x']!r} is not the displacement of the state "
+                             f"({x!r}: its centre of mass minus state['_xg0'])")
+        if not (state["start_bank"] is None or isinstance(state["start_bank"], str)):
+            raise ValueError(f"state['start_bank'] must be a set name or None, got {state['start_bank']!r}")
+        idx = state["start_index"]
+        if not (idx is None or (isinstance(idx, (int, np.integer)) and not isinstance(idx, (bool, np.bool_)))):
+            raise ValueError(f"state['start_index'] must be an integer or None, got {idx!r}")
+        if not isinstance(state["_ready"], (bool, np.bool_)):
+            raise ValueError(f"state['_ready'] must be True or False, got {state['_ready']!r}")
+        last = state["_last"]
+        if not (isinstance(last, tuple) and len(last) == 3 and isinstance(last[2], dict)):
+            raise ValueError("state['_last'] must be the (record, reward, info) tuple of get_state")
+        rng = np.random.default_rng()
+        try:
+            rng.bit_generator.state = copy.deepcopy(state["np_random"])
+        except (TypeError, ValueError, KeyError) as e:
+            raise ValueError(f"state['np_random'] is not a generator state ({e})") from None
+        # validated: apply
+        self._set_context(ctx, params)
+        self.chain.set_state(st, validate=False)
+        self.np_random.bit_generator.state = rng.bit_generator.state
+        for k in self._EPISODE:
+            setattr(self, k, copy.deepcopy(state[k]))
+        self._hist = np.array(self._hist, dtype=np.float64)
+
+    def __deepcopy__(self, memo):
+        # the components (read-only: banks of possibly thousands of entries, spaces, task) are shared
+        memo[id(self.components)] = self.components
+        for part in (self.space, self.start, self.banks, self.task, self.observer, self.action):
+            memo[id(part)] = part
+        cls = type(self)
+        new = cls.__new__(cls)
+        memo[id(self)] = new
+        for k, v in self.__dict__.items():
+            setattr(new, k, copy.deepcopy(v, memo))
+        return new
+
+    # ------------------------------------------------------------------ rendering
+    def frame_data(self) -> Frame:
+        """What the renderers draw (``render.Frame``)."""
         if not self._ready:
             raise gym.error.ResetNeeded("Cannot render SliderChainEnv before calling reset()")
         st = self.chain.state
         rec, reward, info = self._last
-        return SimpleNamespace(
-            step=self._steps, u=st.u, offset=st.offset, theta=st.theta, p0=self._p0,
-            tensions=self.chain.tensions(), bounds=self.observer.bounds, params=self.params,
-            task=self.task, two_amp_max=self.two_amp_max, displacement=self._x, jump=self._jump,
-            heat=info["heat"], heat_total=self._heat_total, two_amp=info["two_amp"],
-            rearrangements=info["rearrangements"], reward=reward, reset=rec is None,
-            start=(self.start_bank, self.start_index), is_success=info.get("is_success"),
-            quiescent=info["quiescent"])
+        return Frame(step=self._steps, u=st.u, offset=st.offset, theta=st.theta, p0=self._p0,
+                     tensions=self.chain.tensions(), bounds=self.observer.bounds, params=self.params,
+                     task=self.task, two_amp_max=self.two_amp_max, displacement=self._x, jump=self._jump,
+                     heat=info["heat"], heat_total=self._heat_total, two_amp=info["two_amp"],
+                     rearrangements=info["rearrangements"], reward=reward, reset=rec is None,
+                     start=(self.start_bank, self.start_index), is_success=info.get("is_success"),
+                     quiescent=info["quiescent"])
 
     def render(self):
         if self.render_mode is None:
@@ -390,122 +509,5 @@ class SliderChainEnv(gym.Env[np.ndarray, np.ndarray]):
         return d
 
 
-# ---------------------------------------------------------------------- shared with the vector env
-def check_two_amp_max(two_amp_max) -> float:
-    """``two_amp_max`` as a float in [TWO_AMP_MAX_MIN, TWO_AMP_MAX), else ``ValueError``."""
-    try:
-        tam = float(two_amp_max)
-    except (TypeError, ValueError):
-        raise ValueError(f"two_amp_max must be a real number with {TWO_AMP_MAX_MIN} <= two_amp_max "
-                         f"< {TWO_AMP_MAX}, got {two_amp_max!r}") from None
-    if not (math.isfinite(tam) and TWO_AMP_MAX_MIN <= tam < TWO_AMP_MAX):
-        raise ValueError(f"two_amp_max must satisfy {TWO_AMP_MAX_MIN} <= two_amp_max < {TWO_AMP_MAX} "
-                         f"(below, 1 / A_max overflows the float32 observation bound), got {two_amp_max!r}")
-    return tam
-
-
-def check_bank_file(bank_file) -> None:
-    if bank_file is not None and not isinstance(bank_file, (str, os.PathLike)):
-        raise ValueError(f"bank_file must be None or a path (str or os.PathLike), got {bank_file!r}")
-
-
-def make_components(*, task="unjam", n_sliders=30, l0=1000.0, tan_alpha=0.25, mu_s=0.6, mu_d=0.5,
-                    solver="exact", dt=1e-3, target_distance=None, delta=1.0,
-                    two_amp_max=TWO_AMP_MAX_DEFAULT, heat_unit=HEAT_UNIT, progress_bonus=10.0,
-                    success_bonus=10.0, observation="full", history=8, bank="train",
-                    bank_file=None) -> SimpleNamespace:
-    """Validate the constructor arguments and build params, task, observer and banks."""
-    params = ChainParams(n_sliders=n_sliders, l0=l0, tan_alpha=tan_alpha, mu_s=mu_s, mu_d=mu_d,
-                         dt=dt, solver=solver)
-    task_obj = make_task(task, target_distance, delta, heat_unit, progress_bonus, success_bonus)
-    tam = check_two_amp_max(two_amp_max)
-    observer = ObservationBuilder(observation, params, task_obj, tam, history)
-    check_bank_file(bank_file)
-    if bank not in BANK_NAMES:
-        raise ValueError(f"bank must be one of {BANK_NAMES}, got {bank!r}")
-    banks = get_banks(params, bank_file)
-    return SimpleNamespace(params=params, task=task_obj, observer=observer, two_amp_max=tam,
-                           banks=banks, default_bank=bank)
-
-
-def draw_start(get_rng, banks: dict, default_bank: str, options, params: ChainParams):
-    """The start state of a reset: (u, sc, bank name or "state", index or -1).
-
-    The state is recentred (``driving.recentre``: an exact shift of u into the offset) so that
-    the kernel's own recentring never changes it between the reset and the first half-cycle.
-    """
-    opts = {} if options is None else options
-    if not isinstance(opts, dict):
-        raise ValueError(f"options must be a dict or None, got {type(options).__name__}")
-    unknown = set(opts) - set(RESET_OPTIONS)
-    if unknown:
-        raise ValueError(f"unknown reset option(s) {sorted(unknown)}; allowed: {RESET_OPTIONS}")
-    if "state" in opts:
-        if "bank" in opts or "index" in opts:
-            raise ValueError("options['state'] excludes options['bank'] and options['index']")
-        st = opts["state"]
-        if isinstance(st, ChainState):   # (validate_start_state would call float() on them first)
-            for k in ("theta", "offset"):
-                v = getattr(st, k)
-                if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, float, np.integer, np.floating)):
-                    raise ValueError(f"options['state'].{k} must be a real number, got {v!r}")
-        st = validate_start_state(st, params)
-        u, theta, offset, name, index = st.u, st.theta, st.offset, "state", -1
-    else:
-        name = opts.get("bank", default_bank)
-        if not isinstance(name, str) or name not in banks:
-            raise ValueError(f"options['bank'] must be one of {tuple(banks)}, got {name!r}")
-        b = banks[name]
-        if "index" in opts:
-            index = opts["index"]
-            if isinstance(index, bool) or not isinstance(index, (int, np.integer)) or not (0 <= index < len(b)):
-                raise ValueError(f"options['index'] must be an integer with 0 <= index < {len(b)} "
-                                 f"(bank {name!r}), got {index!r}")
-            index = int(index)
-        else:
-            index = int(get_rng().integers(len(b)))
-        u, theta, offset = b.u[index], float(b.theta[index]), float(b.offset[index])
-    u = np.array(u, dtype=np.float64)
-    sc = np.zeros(L.SC_SIZE)
-    sc[L.SC_THETA] = theta
-    sc[L.SC_OFFSET] = offset
-    recentre(u, sc)
-    return u, sc, name, index
-
-
-def reset_info(theta: float, has_success: bool) -> dict:
-    info = {"jump": 0.0, "heat": 0.0, "work": 0.0, "dissipation": 0.0, "rearrangements": 0,
-            "theta": theta, "two_amp": 0.0, "displacement": 0.0, "heat_total": 0.0, "quiescent": True}
-    if has_success:
-        info["is_success"] = False
-    return info
-
-
-def _action_value(action) -> float:
-    """The real number of a (1,)-shaped action; complex, string, boolean and object actions are
-    refused (numpy would silently drop an imaginary part or parse a string)."""
-    try:
-        a = np.asarray(action)
-    except (TypeError, ValueError):
-        raise ValueError(f"action must be a real array of shape (1,), got {action!r}") from None
-    if a.dtype.kind not in "fiu":
-        raise ValueError(f"action must be a real (float or integer) array of shape (1,), got "
-                         f"{action!r} of dtype {a.dtype}")
-    if a.shape != (1,):
-        raise ValueError(f"action must have shape (1,), got shape {a.shape}")
-    v = float(a[0])
-    if not math.isfinite(v):
-        raise ValueError(f"action must be finite, got {v!r}")
-    if not (-1.0 <= v <= 1.0):
-        raise ValueError(f"action must lie in the action space [-1, 1] (no clipping), got {v!r}")
-    return v
-
-
-def action_for_two_amp(two_amp: float, two_amp_max: float) -> np.ndarray:
-    try:
-        x = float(two_amp)
-    except (TypeError, ValueError):
-        raise ValueError(f"2A must be a real number, got {two_amp!r}") from None
-    if not (math.isfinite(x) and 0.0 <= x <= two_amp_max):
-        raise ValueError(f"2A must satisfy 0 <= 2A <= two_amp_max = {two_amp_max!r}, got {two_amp!r}")
-    return np.array([min(1.0, max(-1.0, 2.0 * x / two_amp_max - 1.0))], dtype=np.float32)
+__all__ = ["SliderChainEnv", "Components", "make_components", "adopt", "reset_info", "action_for_two_amp",
+           "INFO_KEYS", "CONTEXT_INFO_KEYS", "GROUPS", "ENV_KWARGS"]

@@ -1,12 +1,13 @@
 """``SliderChainVectorEnv``: K slider chains stepped in one compiled call (native vector env).
 
 Modelled on Gymnasium's ``CartPoleVectorEnv``: the K chains live in batched arrays (U [K, N],
-SC [K, 2], the solver workspaces) and one ``step`` advances all of them by one half-cycle with a
-single call of ``physics.driving.run_batch`` (numba ``prange`` over the chains, parallel across
-cores). Each row is advanced by exactly the code of ``Chain.half_cycle``, and rewards,
-terminations and observations are computed by the same task and observation objects as the
-single env, so the results are bit-identical to ``SyncVectorEnv`` over ``SliderChainEnv``
-(``tests/test_vector_env.py``).
+SC [K, 2], the solver workspaces, and each chain's physical parameters PHYS [K, PH_SIZE], which
+differ from row to row when the context varies) and one ``step`` advances all of them by one
+half-cycle with a single call of ``physics.driving.run_batch`` (numba ``prange`` over the chains,
+parallel across cores). Each row is advanced by exactly the code of ``Chain.half_cycle``, and
+rewards, terminations and observations are computed by the same components (``Components``) as
+the single env, so the results are bit-identical to ``SyncVectorEnv`` over ``SliderChainEnv``
+(``tests/test_vector_env.py``, ``tests/test_context_env.py``).
 
 Autoreset (``metadata["autoreset_mode"]``):
 
@@ -23,9 +24,14 @@ seed per sub-env, None leaves each sub-env's generator as it is or draws fresh e
 each sub-env draws its start states from its own generator, also at autoresets. ``options`` are
 those of ``SliderChainEnv.reset`` (the same for every sub-env) plus ``"reset_mask"``.
 
+Public API beyond Gymnasium's, for adapters (``slider_env.sb3``): ``reset_rows(rows, seeds,
+options)`` (a masked reset with one seed and one options dict per row, all validated before any
+row changes), ``check_reset_options(options)``, ``context_of(i)``, ``params_of(i)``,
+``observations()``.
+
 ``info`` is a dict of arrays with boolean masks ``_key`` as ``SyncVectorEnv`` builds it (every
 step and reset of the single env return the same keys, so the masks are all True except for a
-masked reset). ``truncated`` is set when a sub-env's step count reaches ``max_episode_steps``
+masked reset); the context, when it varies, is a nested dict of arrays with its own masks. ``truncated`` is set when a sub-env's step count reaches ``max_episode_steps``
 (default 200, as ``TimeLimit`` does for the single env).
 
 Threads: ``prefer_workqueue_threading`` (called by the constructor) selects numba's workqueue
@@ -53,21 +59,21 @@ from ..chain import ChainState, RearrangementError, kernel_params, mode_tables
 from ..physics import layout as L
 from ..physics.driving import centre_of_mass, run_batch
 from ..records import REST_THRESHOLD
-from .slider_chain import action_for_two_amp, draw_start, make_components, reset_info
+from .context import INFO_KEYS as CONTEXT_INFO_KEYS
+from .context import context_info
+from .render import Frame
+from .slider_chain import ENV_KWARGS, adopt, make_components, reset_info
 
 
 def prefer_workqueue_threading() -> str:
     """Select numba's "workqueue" threading layer unless the user chose one (or one is running).
 
-    ``run_batch`` is the project's only parallel kernel. Numba's default order picks GNU OpenMP
-    where available, whose threads spin-wait at the end of every parallel region: on a shared or
-    loaded machine (and next to torch's own threads in training) that made the batched step
-    2-4x *slower* than the single env (measured on the 2-core development machine; the
-    workqueue layer and OMP_WAIT_POLICY=passive did not show it). GNU OpenMP is also not
-    fork-safe (SubprocVecEnv/AsyncVectorEnv forked after a native env ran). The workqueue layer
-    is fork-safe but not thread-safe: step one native vector env at a time per process (the
-    normal use); set NUMBA_THREADING_LAYER (e.g. "omp") to choose otherwise. Returns the layer
-    that will be used ("default" if numba decides).
+    ``run_batch`` is the project's only parallel kernel. GNU OpenMP, numba's first choice where
+    available, spin-waits at the end of every parallel region (slow on a shared machine, see the
+    design notes) and is not fork-safe; the workqueue layer is fork-safe but not thread-safe:
+    step one native vector env at a time per process (the normal use); set
+    NUMBA_THREADING_LAYER (e.g. "omp") to choose otherwise. Returns the layer that will be used
+    ("default" if numba decides).
     """
     from numba.np.ufunc import parallel as _parallel
 
@@ -83,8 +89,7 @@ class SliderChainVectorEnv(VectorEnv):
     Args: ``num_envs`` (K >= 1), ``max_episode_steps`` (>= 1, default 200), ``autoreset_mode``
     (``AutoresetMode.NEXT_STEP`` or ``DISABLED``, or their string values), ``render_mode``
     ("rgb_array" or "ansi": ``render()`` returns a tuple with one frame/line per sub-env), and
-    every keyword argument of ``SliderChainEnv`` (task, physical parameters, solver, rewards,
-    observation, bank, ...).
+    every keyword argument of ``SliderChainEnv`` (its groups and their flat keywords).
     """
 
     metadata = {"render_modes": ["rgb_array", "ansi"], "render_fps": 4,
@@ -92,7 +97,7 @@ class SliderChainVectorEnv(VectorEnv):
 
     def __init__(self, num_envs: int = 1, max_episode_steps: int = 200,
                  autoreset_mode=AutoresetMode.NEXT_STEP, render_mode: str | None = None,
-                 task: str = "unjam", **env_kwargs):
+                 task="unjam", **env_kwargs):
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
         if (isinstance(max_episode_steps, bool) or not isinstance(max_episode_steps, (int, np.integer))
@@ -110,11 +115,11 @@ class SliderChainVectorEnv(VectorEnv):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, "
                              f"got {render_mode!r}")
-        unknown = set(env_kwargs) - set(self._env_kwarg_names())
+        unknown = set(env_kwargs) - set(ENV_KWARGS)
         if unknown:
             raise TypeError(f"unexpected keyword argument(s) {sorted(unknown)}")
-        c = self._make_components(task, env_kwargs)
-        self._components = c
+        c = make_components(task, **env_kwargs)
+        adopt(self, c)
         prefer_workqueue_threading()
         self.env_kwargs = dict(task=task, **env_kwargs)
         self.num_envs = K = int(num_envs)
@@ -122,19 +127,13 @@ class SliderChainVectorEnv(VectorEnv):
         self.autoreset_mode = mode
         self.metadata = dict(type(self).metadata, autoreset_mode=mode)
         self.render_mode = render_mode
-        self.params = p = c.params
-        self.task = c.task
-        self.observer = c.observer
-        self.two_amp_max = c.two_amp_max
-        self.banks = c.banks
-        self.default_bank = c.default_bank
-        self.single_action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
-        self.single_observation_space = self.observer.space
+        p = c.params
+        self.single_action_space = c.action.space
+        self.single_observation_space = c.observer.space
         self.action_space = batch_space(self.single_action_space, K)
         self.observation_space = batch_space(self.single_observation_space, K)
         N = p.n_sliders
-        self._phys = kernel_params(p)
-        self._PHYS = np.tile(self._phys, (K, 1))  # per-chain parameters of run_batch (all equal here)
+        self._PHYS = np.tile(kernel_params(p), (K, 1))  # per-chain parameters of run_batch
         self._tables = mode_tables(p)
         exact = p.solver == "exact" and not p.quasistatic
         self._U = np.zeros((K, N))
@@ -145,6 +144,11 @@ class SliderChainVectorEnv(VectorEnv):
         self._REC = np.zeros((K, L.R_SIZE))
         self._STATUS = np.zeros(K, dtype=np.int64)
         self._P0 = np.zeros((K, N))
+        self._L0 = np.full(K, p.l0)
+        self._FEAT = np.zeros((K, 5))
+        self._CINFO = np.zeros((K, len(CONTEXT_INFO_KEYS)))
+        self._contexts: list = [None] * K
+        self._params: list = [p] * K
         self._xg0 = np.zeros(K)
         self._x = np.zeros(K)
         self._heat_total = np.zeros(K)
@@ -161,43 +165,78 @@ class SliderChainVectorEnv(VectorEnv):
         self.start_index = [None] * K
         self._ready = False
 
-    @staticmethod
-    def _env_kwarg_names() -> tuple:
-        """The single env's keyword arguments this vector env accepts."""
-        return _ENV_KWARGS
+    # ------------------------------------------------------------------ rows
+    def context_of(self, i: int):
+        """Sub-env i's current context (None before its first reset)."""
+        return self._contexts[i]
 
-    @staticmethod
-    def _make_components(task: str, env_kwargs: dict):
-        return make_components(task=task, **env_kwargs)
-
-    # ------------------------------------------------------------------ seeding and reset
-    def _draw_row_start(self, i: int, options):
-        """(u, sc, bank, index) of sub-env i's reset (``draw_start`` with its generator)."""
-        return draw_start(lambda i=i: self._rng(i), self.banks, self.default_bank, options, self.params)
+    def params_of(self, i: int):
+        """Sub-env i's current ``ChainParams``."""
+        return self._params[i]
 
     def _rng(self, i: int) -> np.random.Generator:
         if self._rngs[i] is None:
             self._rngs[i] = seeding.np_random()[0]
         return self._rngs[i]
 
+    def check_reset_options(self, options) -> None:
+        """Validate one sub-env's reset options as its reset would (``ValueError``), drawing nothing."""
+        self.start.check(options)
+
+    @staticmethod
+    def _check_seed(s, i) -> None:
+        if s is not None and (isinstance(s, (bool, np.bool_)) or not isinstance(s, (int, np.integer)) or s < 0):
+            raise ValueError(f"seed of sub-env {i} must be None or an integer >= 0, got {s!r}")
+
+    def reset_rows(self, rows, seeds=None, options=None):
+        """Reset the sub-envs ``rows``: ``seeds[j]`` (or None) and ``options`` (one dict or None
+        for all, or a list with one per row) apply to ``rows[j]``. Every seed and options dict is
+        validated before any row changes. Returns (observations of all sub-envs, the infos of
+        the reset rows with their masks)."""
+        rows = np.asarray(rows, dtype=np.int64).reshape(-1)
+        seeds = [None] * len(rows) if seeds is None else list(seeds)
+        if len(seeds) != len(rows):
+            raise ValueError(f"seeds must have one entry per row ({len(rows)}), got {len(seeds)}")
+        if isinstance(options, list) and len(options) != len(rows):
+            raise ValueError(f"options must have one entry per row ({len(rows)}), got {len(options)}")
+        for j, i in enumerate(rows):
+            self._check_seed(seeds[j], int(i))
+            opt = options[j] if isinstance(options, list) else options
+            if opt is not None:
+                try:
+                    self.check_reset_options(opt)
+                except ValueError as e:
+                    raise ValueError(f"reset options of sub-env {int(i)}: {e}") from None
+        self._reset_rows(rows, seeds, options)
+        self._ready = True
+        mask = np.zeros(self.num_envs, dtype=bool)
+        mask[rows] = True
+        return self.observations(), self._reset_infos(mask)
+
     def _reset_rows(self, rows, seeds, options) -> None:
-        """Reset the given sub-envs: seeds[j] (or None) and options (one dict or None for all, or
-        a list with one per row) apply to rows[j]."""
-        l0 = self.params.l0
         for j, i in enumerate(rows):
             i = int(i)
             s = seeds[j] if seeds is not None else None
             if s is not None:
                 self._rngs[i] = seeding.np_random(s)[0]
             opt = options[j] if isinstance(options, list) else options
-            u, sc, bank, index = self._draw_row_start(i, opt)
-            self._U[i] = u
-            self._SC[i] = sc
+            d = self.start.draw(lambda i=i: self._rng(i), opt)
+            params = d.params
+            self._PHYS[i] = kernel_params(params)
+            self._L0[i] = params.l0
+            self._contexts[i] = d.context
+            self._params[i] = params
+            if self.space.varies:
+                self._FEAT[i] = self.space.features(d.context)
+                ci = context_info(params)
+                self._CINFO[i] = [ci[k] for k in CONTEXT_INFO_KEYS]
+            self._U[i] = d.u
+            self._SC[i] = d.sc
             self._WF[i] = 0.0
             self._WI[i] = 0
-            self._P0[i] = u + sc[L.SC_OFFSET]
-            self._xg0[i] = centre_of_mass(self._U[i], self._SC[i], l0)
-            self.start_bank[i], self.start_index[i] = bank, index
+            self._P0[i] = d.u + d.sc[L.SC_OFFSET]
+            self._xg0[i] = centre_of_mass(self._U[i], self._SC[i], self._L0[i])
+            self.start_bank[i], self.start_index[i] = d.bank, d.index
         self._x[rows] = 0.0
         self._heat_total[rows] = 0.0
         self._jump[rows] = 0.0
@@ -242,14 +281,20 @@ class SliderChainVectorEnv(VectorEnv):
             mask = np.ones(K, dtype=bool)
         self._reset_rows(rows, [seeds[i] for i in rows], opts or None)
         self._ready = True
-        return self._observations(), self._reset_infos(mask)
+        return self.observations(), self._reset_infos(mask)
+
+    def _context_arrays(self, mask) -> dict:
+        out = {}
+        for j, k in enumerate(CONTEXT_INFO_KEYS):
+            out[k] = np.where(mask, self._CINFO[:, j], 0.0)
+            out["_" + k] = mask.copy()
+        return out
 
     def _reset_infos(self, mask) -> dict:
         K = self.num_envs
         info = {}
         theta = np.where(mask, self._SC[:, L.SC_THETA], 0.0)
-        template = reset_info(0.0, self.task.has_success)
-        for k, v in template.items():
+        for k, v in reset_info(0.0, self.task.has_success).items():
             if k == "theta":
                 arr = theta
             else:
@@ -258,38 +303,17 @@ class SliderChainVectorEnv(VectorEnv):
                     arr[mask] = v
             info[k] = arr
             info["_" + k] = mask.copy()
+        if self.space.varies:
+            info["context"] = self._context_arrays(mask)
+            info["_context"] = mask.copy()
         return info
 
     # ------------------------------------------------------------------ step
-    def _check_actions(self, actions) -> np.ndarray:
-        K = self.num_envs
-        try:
-            a = np.asarray(actions)
-        except (TypeError, ValueError):
-            raise ValueError(f"actions must be a real array of shape ({K}, 1)") from None
-        # complex, string, boolean and object actions are refused, as by the single env (numpy
-        # would silently drop an imaginary part or parse a string)
-        if a.dtype.kind not in "fiu":
-            raise ValueError(f"actions must be a real (float or integer) array of shape ({K}, 1), "
-                             f"got dtype {a.dtype}")
-        a = a.astype(np.float64)
-        if a.shape == (K,):
-            a = a[:, None]
-        if a.shape != (K, 1):
-            raise ValueError(f"actions must have shape ({K}, 1), got {a.shape}")
-        a = a[:, 0]
-        bad = ~np.isfinite(a) | (a < -1.0) | (a > 1.0)
-        if bad.any():
-            idx = np.flatnonzero(bad)
-            raise ValueError(f"actions of sub-env(s) {idx.tolist()} are {a[idx].tolist()}: each must be "
-                             "finite and lie in the action space [-1, 1] (no clipping)")
-        return a
-
     def step(self, actions):
         if not self._ready:
             raise ResetNeeded("Cannot call SliderChainVectorEnv.step before calling reset()")
-        a = self._check_actions(actions)
         K = self.num_envs
+        two_amp = self.action.decode_batch(actions, K)
         if self.autoreset_mode == AutoresetMode.NEXT_STEP:
             resetting = self._done.copy()
         else:
@@ -301,7 +325,6 @@ class SliderChainVectorEnv(VectorEnv):
         rows = np.flatnonzero(resetting)
         if rows.size:
             self._reset_rows(rows, None, None)
-        two_amp = (a + 1.0) * 0.5 * self.two_amp_max
         amp = 0.5 * two_amp
         theta = self._SC[:, L.SC_THETA]
         targets = np.where(theta <= 0.0, amp, -amp)
@@ -337,16 +360,11 @@ class SliderChainVectorEnv(VectorEnv):
         diss = rec[:, L.R_DISS].copy()
         rearr = rec[:, L.R_NREARR].astype(np.int64)
         if rows.size:
-            reward[rows] = 0.0
+            for arr in (reward, x_new, heat, jump, work, diss, two_amp):
+                arr[rows] = 0.0
             terminated[rows] = False
             success[rows] = False
-            x_new[rows] = 0.0
-            heat[rows] = 0.0
-            jump[rows] = 0.0
-            work[rows] = 0.0
-            diss[rows] = 0.0
             rearr[rows] = 0
-            two_amp[rows] = 0.0
         # the env's state never aliases returned arrays (a later masked reset must not change them)
         self._x = x_new.copy()
         self._heat_total = self._heat_total + heat
@@ -377,33 +395,38 @@ class SliderChainVectorEnv(VectorEnv):
         for k, v in info.items():
             full[k] = v
             full["_" + k] = np.ones(K, dtype=bool)
-        return self._observations(), reward, terminated, truncated, full
+        if self.space.varies:
+            ones = np.ones(K, dtype=bool)
+            full["context"] = self._context_arrays(ones)
+            full["_context"] = ones
+        return self.observations(), reward, terminated, truncated, full
 
     def _raise(self, targets):
         e = int(np.flatnonzero(self._STATUS)[0])
         st = ChainState(self._U[e].copy(), float(self._SC[e, L.SC_THETA]), float(self._SC[e, L.SC_OFFSET]))
         raise RearrangementError(self._STATUS[e], st, self._WF[e, L.WF_V].copy(),
-                                 self._WI[e, L.WI_ST].copy(), float(targets[e]), self.params)
+                                 self._WI[e, L.WI_ST].copy(), float(targets[e]), self._params[e])
 
-    def _observations(self) -> np.ndarray:
-        return self.observer.build(self._U, self._SC[:, L.SC_THETA], self._jump, self._x, self._hist)
+    def observations(self) -> np.ndarray:
+        """The current observations of all sub-envs [K, dim]."""
+        return self.observer.build(self._U, self._SC[:, L.SC_THETA], self._jump, self._x, self._hist, self._L0,
+                                   self._FEAT)
 
     # ------------------------------------------------------------------ helpers, rendering
     def action_for_two_amp(self, two_amp: float) -> np.ndarray:
         """The action of one sub-env (float32, shape (1,)) whose amplitude is 2A."""
-        return action_for_two_amp(two_amp, self.two_amp_max)
+        return self.action.encode(two_amp)
 
-    def frame_data(self, i: int):
-        from types import SimpleNamespace
-
+    def frame_data(self, i: int) -> Frame:
         if not self._ready:
             raise ResetNeeded("Cannot render SliderChainVectorEnv before calling reset()")
         U = self._U[i].copy()
         theta = float(self._SC[i, L.SC_THETA])
-        return SimpleNamespace(
+        p = self._params[i]
+        return Frame(
             step=int(self._steps[i]), u=U, offset=float(self._SC[i, L.SC_OFFSET]), theta=theta,
-            p0=self._P0[i], tensions=np.diff(U) - self.params.l0 * theta, bounds=self.observer.bounds,
-            params=self.params, task=self.task, two_amp_max=self.two_amp_max,
+            p0=self._P0[i], tensions=np.diff(U) - p.l0 * theta, bounds=self.observer.bounds,
+            params=p, task=self.task, two_amp_max=self.two_amp_max,
             displacement=float(self._x[i]), jump=float(self._jump[i]),
             heat=float(self._REC[i, L.R_HEAT]) if not self._fresh[i] else 0.0,
             heat_total=float(self._heat_total[i]), two_amp=float(self._two_amp[i]),
@@ -428,8 +451,3 @@ class SliderChainVectorEnv(VectorEnv):
 
     def __repr__(self) -> str:
         return f"SliderChainVectorEnv({self.task.name}, num_envs={self.num_envs})"
-
-
-_ENV_KWARGS = ("n_sliders", "l0", "tan_alpha", "mu_s", "mu_d", "solver", "dt", "target_distance", "delta",
-               "two_amp_max", "heat_unit", "progress_bonus", "success_bonus", "observation", "history",
-               "bank", "bank_file")

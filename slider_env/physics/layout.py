@@ -19,9 +19,9 @@ PH_SIZE = 9
 
 #: Version of the exact solver's arithmetic. Within a version a seed gives the same trajectory
 #: bit for bit; a new version changes only the last bits of its event times and positions (which
-#: the chaotic dynamics then amplifies, ~30x per half-cycle), never the physics. 1: slider-chain up
-#: to commit a05a565 (2026-12-13, the shipped v0 banks); 2: since 2026-12-16 (README, "Solver
-#: versions").
+#: the chaotic dynamics then amplifies, ~30x per half-cycle), never the physics. 1: the solver
+#: that made the shipped v0 banks (up to commit a05a565); 2: the fused stop/start search (the
+#: documentation's "Solver versions").
 EXACT_SOLVER_VERSION = 2
 SOLVER_EXACT = 0
 SOLVER_VERLET = 1

@@ -22,8 +22,12 @@ def register(sub) -> None:
 
 
 def _cmd(a) -> int:
+    from ..checks import check_int
     from .plan import FIGURES
     from .run import run_reproduction
+
+    if a.workers is not None:
+        check_int("--workers", a.workers, 1, 4096)
 
     figs = FIGURES
     if a.figs:

@@ -6,7 +6,7 @@ import datetime
 import platform
 from pathlib import Path
 
-from .. import __version__
+from ..version import __version__
 
 
 def write_report(out_dir, results, mode: str, wall_s: float, command: str, n_runs: int,

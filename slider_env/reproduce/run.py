@@ -54,7 +54,7 @@ def run_reproduction(mode: str = "quick", figures=FIGURES, out_dir="reproduction
     store are drawn, and the others are listed in REPRODUCTION.md as pending with their
     progress (for a long ``--full`` reproduction that is still under way, or was stopped).
     """
-    from ..cli import check_output_dir
+    from ..checks import check_output_dir
 
     plan = build_plan(mode, figures)
     out = Path(out_dir)

@@ -281,7 +281,7 @@ def _run_pool(todo, driver: _Driver, workers: int) -> None:
 
 
 def _run_ray(todo, driver: _Driver, address, workers) -> None:
-    from .parallel import init_ray
+    from ..parallel import init_ray
 
     ray, own = init_ray(address, workers)
     task = ray.remote(num_cpus=1)(_ray_task)

@@ -23,6 +23,8 @@ PATH = Path(__file__).with_name("episodes.json")
 #: they include the action bounds (2A = 0 and 2A = two_amp_max).
 V0_AMPS = (0.004, 0.0107, 0.006, 0.0121, 0.0, 0.02, 0.0092, 0.0115, 0.0074, 0.0133)
 RANDOM_AMPS = (0.005, 0.0142, 0.008, 0.0163, 0.0, 0.03, 0.0110, 0.0151, 0.0093, 0.0178)
+#: v1 (settled starts): a dilation of A ~ 0.6-0.8 x 2A* from theta = 0 creeps past D = 10.
+V1_AMPS = (0.004, 0.0105, 0.006, 0.0121, 0.0, 0.03, 0.0080, 0.0098, 0.0070, 0.0135)
 
 
 def enc(x):
@@ -158,6 +160,19 @@ def scenarios():
                 (0.005, 0.006, 0.0, 0.007, 0.0142, 0.003), seed=2)),
             (f"{env_id}/sb3/default", lambda e=env_id: sb3(e, {}, RANDOM_AMPS, seed=9)),
             (f"{env_id}/sb3/partial", lambda e=env_id: sb3(e, {"observation": "partial"}, RANDOM_AMPS, seed=4)),
+        ]
+    for env_id in ("SliderChainRandom-v1", "SliderChainRandomPosition-v1"):
+        S += [
+            (f"{env_id}/single/default", lambda e=env_id: single(e, {}, None, V1_AMPS, seed=3, snapshot=True)),
+            (f"{env_id}/single/extrap7", lambda e=env_id: single(e, {"context_obs": True},
+                                                                 {"bank": "extrap", "index": 7}, V1_AMPS, 0)),
+            (f"{env_id}/single/pinned", lambda e=env_id: single(
+                e, {"observation": "partial"},
+                {"context": {"tan_alpha": 0.22, "l0": 900.0, "mu_s": 0.62, "mu_d": 0.5}, "state_seed": 1},
+                V1_AMPS, 0)),
+            (f"{env_id}/vector/partial_limit3", lambda e=env_id: vector(
+                e, {"observation": "partial", "max_episode_steps": 3}, V1_AMPS, seed=2)),
+            (f"{env_id}/sb3/default", lambda e=env_id: sb3(e, {}, V1_AMPS, seed=9)),
         ]
     return S
 
