@@ -33,7 +33,7 @@ from slider_env.sweep import (IntegrityError, StoreWarning, Sweep, SweepStore, i
                               list_runs, load_run, load_state, run_sweep, run_to_store,
                               verify_store)
 from slider_env.simulate import simulate
-from slider_env.sweep.store import MANIFEST, STATE, crc32c
+from slider_env.sweep.store import FORMAT_VERSION, MANIFEST, STATE, chunk_seed, crc32c
 
 from inprocess_cli import run as cli
 
@@ -101,14 +101,20 @@ def test_every_array_is_checksummed_and_the_manifest_lists_every_chunk(ref):
             assert "crc32c" in [c.to_dict()["name"] for c in g[name].metadata.codecs], name
         m = g.attrs[MANIFEST]
         assert m["rows"] == 200 and m["chunk_rows"] == 50
+        assert m["version"] == 2 and m["binding"] == "run_id/field/chunk"
         assert m["count"] == 4 * (len(RECORD_FIELDS) + 1)         # 4 chunks x (18 fields + springs)
         rec = load_run(ref, spec.run_id)
-        for k in range(4):
-            assert m["chunks"]["jump"][k] == crc32c(rec.jump[50 * k:50 * (k + 1)])
-            assert m["chunks"]["springs"][k] == [crc32c(rec.springs[50 * k:50 * (k + 1)])]
+        rid = spec.run_id
+        for k in range(4):     # each checksum starts from its (run, field, chunk) label
+            assert m["chunks"]["jump"][k] == crc32c(rec.jump[50 * k:50 * (k + 1)],
+                                                    chunk_seed(rid, "jump", f"c/{k}"))
+            assert m["chunks"]["springs"][k] == [crc32c(rec.springs[50 * k:50 * (k + 1)],
+                                                        chunk_seed(rid, "springs", f"c/{k}/0"))]
+        assert m["chunks"]["jump"][1] != crc32c(rec.jump[50:100], chunk_seed(rid, "jump", "c/2"))
         slot = g.attrs["state_slot"]
         assert m["state"][slot]["done"] == 230
-        assert m["state"][slot]["crc"] == crc32c(np.asarray(g[STATE][slot]))
+        assert m["state"][slot]["crc"] == crc32c(np.asarray(g[STATE][slot]),
+                                                 chunk_seed(rid, STATE, f"c/{slot}/0"))
         assert m["state"][1 - slot]["done"] == 180               # the fallback: one segment back
 
 
@@ -305,7 +311,8 @@ def test_legacy_store_is_readable_with_one_warning_and_sealed_by_the_next_writer
         assert np.array_equal(a.data[120:], cont.data) and np.array_equal(a.springs[120:], cont.springs)
     checks = verify_store(legacy)
     assert all(c.ok and not c.legacy for c in checks)
-    assert json.loads((legacy / "zarr.json").read_text())["attributes"]["slider_chain_store"]["version"] == 2
+    assert json.loads((legacy / "zarr.json").read_text())["attributes"]["slider_chain_store"]["version"] \
+        == FORMAT_VERSION == 3
     # sealed: from now on a changed value is detected, although the arrays have no crc32c codec
     rid = small_sweep()[0].run_id
     g = zarr.open_group(str(legacy / "runs" / rid), mode="a")

@@ -37,14 +37,20 @@ on every node; results stream back to this process, which alone writes the store
 store need not be on a shared file system.
 
 integrity: every stored chunk carries a CRC-32C (zarr's crc32c codec) and every run a manifest
-of its committed chunks and resume states. --verify STORE checks all of it and lists every
-damaged run and what is damaged (exit status 1 if anything is); --repair STORE recomputes
-damaged runs from their last verified resume point (or their start), and so does the next
-resume of their sweep. --list checks every run's metadata and the presence of its committed
+of its committed chunks and resume states, whose checksums are bound to the run, field and
+chunk. --verify STORE checks all of it and lists every damaged run and what is damaged (exit
+status 1 if anything is): damaged chunks, a run directory holding another run (copied,
+renamed or swapped directories), a run whose repair was interrupted. --repair STORE moves
+misplaced run directories back to the name of the run they hold (a duplicate of a run in place
+goes to STORE/quarantine/, the run in place is kept), then recomputes damaged runs from their
+last verified resume point (or their start); runs that were complete are completed again.
+--repair is safe to interrupt: rerun it and it finishes. The next resume of a sweep repairs
+its damaged runs too. --list checks every run's metadata and the presence of its committed
 chunks and shows damaged runs as DAMAGED (exit status 2); only --verify reads every chunk.
 
 exit status: 0 done, 1 --verify found damage (or --repair could not repair everything),
 2 bad arguments or a damaged store read, 3 some runs failed (the others completed; rerun to retry).
+A command that fails before committing anything removes the store directory it created.
 """
 
 
@@ -110,7 +116,7 @@ def sweep_from_args(a) -> Sweep:
         raise ValueError("--two-amp-range must be START:STOP:STEP")
     two_amp = parse_values(a.two_amp if a.two_amp is not None else a.two_amp_range, float,
                            "--two-amp" if a.two_amp is not None else "--two-amp-range")
-    from ..cli import check_int, check_seed
+    from ..checks import check_int, check_seed
 
     seeds = parse_values(a.seeds, int, "--seeds")
     for s in seeds:
@@ -127,8 +133,85 @@ def sweep_from_args(a) -> Sweep:
                       record_springs=not a.no_springs, chunk=a.chunk)
 
 
+def _check_engine(a) -> None:
+    if a.address is not None and a.engine != "ray":
+        raise ValueError(f"--address {a.address!r} is only used with --engine ray")
+
+
+def _connect_ray(a):
+    """With --engine ray --address: join that cluster now, before any store is touched (a bad
+    address is a one-line error); returns a function that disconnects again (or does nothing)."""
+    if a.engine != "ray" or a.address is None:
+        return lambda: None
+    from ..parallel import init_ray
+    from .store import _short
+
+    try:
+        ray, own = init_ray(a.address, a.workers)
+    except ValueError as e:
+        if "needs Ray" in str(e):
+            raise
+        raise ValueError(f"--address {a.address!r}: cannot join a Ray cluster ({_short(e)}); give "
+                         "'auto' (the cluster started by 'ray start' on this machine) or the "
+                         "head's HOST:PORT") from None
+    except Exception as e:  # noqa: BLE001 - ConnectionError, RuntimeError, timeouts of ray.init
+        raise ValueError(f"--address {a.address!r}: cannot join a Ray cluster ({_short(e)}); check "
+                         "that it runs ('ray status') or give another address") from None
+    return ray.shutdown if own else (lambda: None)
+
+
+def _missing_dirs(path: Path) -> list[Path]:
+    """``path`` and its ancestors that do not exist yet, deepest first."""
+    out = []
+    p = path.absolute()
+    while not p.exists() and p != p.parent:
+        out.append(p)
+        p = p.parent
+    return out
+
+
+def _nothing_committed(store: Path) -> bool:
+    """Whether no run of the store at ``store`` has committed anything (read without locking:
+    called after the writer closed the store)."""
+    runs = store / "runs"
+    if not runs.is_dir():
+        return True
+    for d in runs.iterdir():
+        if not d.is_dir():
+            continue
+        try:
+            attrs = json.loads((d / "zarr.json").read_text()).get("attributes", {})
+        except (OSError, ValueError):
+            return False
+        if attrs.get("done", 0) != 0:
+            return False
+    return True
+
+
+def _remove_new_store(store: Path, created: list[Path], was_empty: bool) -> None:
+    """Undo the creation of a store that committed nothing: remove the directories this command
+    created (``created``, deepest first), or empty the directory that was empty before."""
+    import shutil
+
+    if not store.is_dir() or not _nothing_committed(store):
+        return
+    if created:
+        shutil.rmtree(store, ignore_errors=True)
+        for d in created[1:]:
+            try:
+                d.rmdir()
+            except OSError:
+                break
+    elif was_empty:
+        for p in store.iterdir():
+            if p.is_dir():
+                shutil.rmtree(p, ignore_errors=True)
+            else:
+                p.unlink(missing_ok=True)
+
+
 def _cmd_sweep(a) -> int:
-    from ..cli import check_int, check_output_dir
+    from ..checks import check_int, check_output_dir
     from .engines import SweepError, run_sweep
     from .store import SweepStore, format_runs, runs_json
 
@@ -139,6 +222,7 @@ def _cmd_sweep(a) -> int:
                          + (f" (got {', '.join(modes)})" if modes else ""))
     if a.workers is not None:
         check_int("--workers", a.workers, 1)
+    _check_engine(a)
     if a.verify is not None:
         return _cmd_verify(a)
     if a.repair is not None:
@@ -166,15 +250,29 @@ def _cmd_sweep(a) -> int:
             print(f"{r.run_id}  {status}")
         print(f"{len(sweep)} run(s), {sweep.total_half_cycles} half-cycles in all")
         return 0
-    check_output_dir("--store", a.store)
+    store = Path(a.store)
+    created = _missing_dirs(store)
     try:
-        report = run_sweep(sweep, a.store, engine=a.engine, address=a.address, workers=a.workers,
-                           progress=False if a.quiet else None)
+        was_empty = store.is_dir() and not any(store.iterdir())
+    except OSError:          # unreadable: check_output_dir says so
+        was_empty = False
+    disconnect = _connect_ray(a)
+    try:
+        try:
+            check_output_dir("--store", a.store)
+            report = run_sweep(sweep, a.store, engine=a.engine, address=a.address,
+                               workers=a.workers, progress=False if a.quiet else None)
+        except BaseException:
+            # a failed command leaves no store it created without committing anything
+            _remove_new_store(store, created, was_empty)
+            raise
     except SweepError as e:
         if a.json:
             print(json.dumps(_report_dict(e.report)))
         print(f"slider-chain sweep: {e}", file=sys.stderr)
         return 3
+    finally:
+        disconnect()
     if a.json:
         print(json.dumps(_report_dict(report)))
     else:
@@ -183,16 +281,19 @@ def _cmd_sweep(a) -> int:
 
 
 def _cmd_verify(a) -> int:
-    from .store import SweepStore
+    from .store import QUARANTINE, SweepStore
 
     with SweepStore(a.verify, mode="r") as st:
         checks = st.verify()
+        quarantined = st.quarantined()
     bad = [c for c in checks if not c.ok]
     legacy = [c for c in checks if c.legacy]
+    upgrade = [c for c in checks if c.upgrade]
     if a.json:
         print(json.dumps({"store": a.verify, "runs": len(checks),
                           "damaged": {c.run_id: [d.describe() for d in c.damage] for c in bad},
-                          "legacy": [c.run_id for c in legacy]}))
+                          "legacy": [c.run_id for c in legacy],
+                          "quarantine": [q[0] for q in quarantined]}))
     else:
         for c in bad:
             print(f"DAMAGED {c.run_id}")
@@ -202,6 +303,14 @@ def _cmd_verify(a) -> int:
             print(f"{len(legacy)} run(s) written before checksums (no manifest): checked for "
                   "missing, unreadable and non-finite chunks and for a resume state at rest only; "
                   f"'slider-chain sweep --repair {a.verify}' seals them")
+        if upgrade:
+            print(f"{len(upgrade)} run(s) with manifests of format 1 (checksums not bound to run, "
+                  f"field and chunk): 'slider-chain sweep --repair {a.verify}' (or their next "
+                  "resume) upgrades them")
+        for name, rid in quarantined:
+            print(f"{QUARANTINE}/{name}: set aside by --repair"
+                  + (f" (a copy of run {rid}, which is in runs/)" if rid else "")
+                  + f"; check it and delete it (rm -r {Path(a.verify) / QUARANTINE / name})")
         print(f"{len(checks)} run(s) checked in {a.verify}: "
               + (f"{len(bad)} damaged" if bad else "no damage found"))
     return 1 if bad else 0
@@ -214,29 +323,37 @@ def _cmd_repair(a) -> int:
 
     if not (Path(a.repair) / "zarr.json").is_file():
         raise ValueError(f"--repair: no sweep store at {a.repair!r}")
-    with SweepStore(a.repair, mode="a") as st:
-        actions = st.repair()
-        todo = [x.spec for x in actions if x.recompute]
-        unrepaired = [x for x in actions if x.spec is None]
-        for x in actions:
-            head = "; ".join(d.describe() for d in x.damage[:3]) or "no manifest"
-            print(f"{x.run_id}: {head}: {x.action}")
-        report = None
-        if todo:
-            try:
-                report = run_sweep(Sweep(tuple(todo)), st, engine=a.engine, address=a.address,
-                                   workers=a.workers, progress=False if a.quiet else None)
-            except SweepError as e:
-                print(f"slider-chain sweep: {e}", file=sys.stderr)
-                return 3
-        checks = st.verify()
+    disconnect = _connect_ray(a)
+    try:
+        with SweepStore(a.repair, mode="a") as st:
+            actions = st.repair()
+            todo = [x.spec for x in actions if x.recompute]
+            unrepaired = [x for x in actions if not x.ok]
+            for x in actions:
+                head = "; ".join(d.describe() for d in x.damage[:3])
+                if len(x.damage) > 3:
+                    head += f" (and {len(x.damage) - 3} more)"
+                print(f"{x.run_id}: " + (f"{head}: " if head else "") + x.action)
+            report = None
+            if todo:
+                try:
+                    report = run_sweep(Sweep(tuple(todo)), st, engine=a.engine, address=a.address,
+                                       workers=a.workers, progress=False if a.quiet else None)
+                except SweepError as e:
+                    print(f"slider-chain sweep: {e}", file=sys.stderr)
+                    return 3
+            checks = st.verify()
+    finally:
+        disconnect()
     bad = [c for c in checks if not c.ok]
     if report is not None:
         print(f"recomputed {len(todo)} run(s): {report.summary()}")
-    print(f"{len(checks)} run(s) in {a.repair}: {len(actions)} repaired or sealed, "
+    print(f"{len(checks)} run(s) in {a.repair}: {len(actions)} repaired, moved or sealed, "
           + (f"{len(bad)} still damaged" if bad else "no damage left"))
     for x in unrepaired:
-        print(f"slider-chain sweep: error: run {x.run_id}: {x.action}", file=sys.stderr)
+        print(f"slider-chain sweep: error: {x.run_id}: {x.action}", file=sys.stderr)
+    for c in bad:
+        print(f"slider-chain sweep: error: {c.damage[0].line(a.repair)}", file=sys.stderr)
     return 1 if bad or unrepaired else 0
 
 

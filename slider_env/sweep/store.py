@@ -11,13 +11,16 @@ Layout
           attrs: run_id, spec (RunSpec.to_dict(): params, two_amp, seed, warmup, half_cycles,
                  record_springs, chunk), schema, protocol, created, slider_chain_version,
                  fields (the record columns), and the commit record:
-                 done (half-cycles committed, warm-up included), state_slot, complete, manifest
+                 done (half-cycles committed, warm-up included), state_slot, complete, manifest,
+                 and repair_pending while a repair has yet to complete the run (see Repair)
           jump, xg, theta, heat, ...       one float64 [half_cycles] array per
                                            ``layout.RECORD_FIELDS`` column, chunks of ``chunk``
           springs                          float64 [half_cycles, N-1] (absent with --no-springs)
           resume_state                     float64 [2, N+2]: two slots of (u_0..u_{N-1}, theta,
                                            offset), the ``ChainState`` at a commit; its attrs keep
-                                           a copy of run_id and spec (to rebuild a lost zarr.json)
+                                           a copy of run_id and spec (the run's identity copy: to
+                                           rebuild a lost zarr.json, and to tell whose it is)
+      quarantine/                          run directories ``repair`` set aside (only if any)
 
 Arrays are Blosc/zstd compressed with byte shuffle, followed by zarr's ``crc32c`` codec (a
 CRC-32C of every stored chunk, checked by zarr on every read), and filled with NaN where nothing
@@ -42,42 +45,108 @@ Two independent checks guard every committed value:
   value), a chunk replaced by another valid one, or an altered resume state therefore fail the
   manifest just as a damaged chunk fails the codec.
 
+Each manifest checksum is *bound* to where its values belong: it starts from the CRC-32C of the
+label ``slider-chain/<run_id>/<field>/<chunk key>`` (``chunk_seed``; the resume slots are the
+chunks ``c/0/0``, ``c/1/0`` of ``resume_state``), so a chunk moved to another position of its
+field, or copied from another run (even together with its manifest entry), fails. The manifest
+says so itself: ``version: 2, binding: "run_id/field/chunk"``. Manifests of version 1 (written
+before, unbound checksums) are still read, checked and continued in their own format; the next
+writer that finds such a run sound (``prepare``, ``repair``) rewrites its manifest in version 2
+from the checked content. Editing a version-2 manifest's ``version`` to 1 makes its checksums
+fail, it does not turn the checks off.
+
 Every read verifies what it reads: ``load`` (``load_run``, ``simulate --store``, ``reproduce``)
 checks each chunk it returns; ``runs``/``list_runs`` and ``sweep --list`` check the structure
-(every run's metadata readable and consistent, every committed chunk present); ``load_state`` and resumption check the resume state's
-checksum and that it is at rest (``chain.validate_state``). A failed check raises
-``IntegrityError``: one line naming the store, the run, the field and the chunk (and its rows).
-``SweepStore.verify`` (``slider-chain sweep --verify STORE``) checks every run in full and lists
-every problem.
+(every run's metadata readable and consistent, every committed chunk present);
+``load_state`` and resumption check the resume state's checksum and that it is at rest
+(``chain.validate_state``). A failed check raises ``IntegrityError``: one line naming the store,
+the run, the field and the chunk (and its rows). ``SweepStore.verify`` (``slider-chain sweep
+--verify STORE``) checks every run in full and lists every problem, including a run marked
+``complete`` without all its rows (``done < total``) and a run with a pending repair.
 
-Repair: ``prepare`` (every resume: ``run_sweep``, ``run_to_store``, ``simulate --store``,
+Identity
+--------
+Decision: a run directory is identified by the run it *records*, never by its name: the
+``run_id`` of its zarr.json (accepted only if it is the id of the recorded spec) and that of the
+identity copy in its resume_state attributes. A directory recording another run than its name
+(a ``cp -r`` beside the original, a rename, two directories swapped) is *misplaced*; one whose
+two records name two other runs is *ambiguous*. Both are reported by every check (``verify``
+names the run they hold and what ``--repair`` will do), ``load`` of that name refuses them, and
+no writer ever writes into them: ``prepare`` raises ``IntegrityError``, repairs never recompute
+over them. If only one of the two records names another run while the other names the
+directory's own run, the directory is this run's, damaged (e.g. a zarr.json copied from
+another run): it is repaired in place from the record that names it.
+
+Only ``repair`` moves run directories (``_relocate``), by atomic renames in two passes: every
+misplaced or ambiguous directory is first renamed to ``runs/.relocating-<name>`` (a name no run
+id can have: this frees the names of swapped directories), then each is renamed to the name of
+the run it records if that name is free, else moved to ``quarantine/`` (a duplicate of a run in
+place, an ambiguous one). The run in place is never touched, nothing is deleted, and a
+quarantined directory is reported by ``verify`` until the user deletes it. Decision: when
+several directories hold the same run and none of them is in place, the one with the most
+committed half-cycles is put in place (ties: the one named like a run id, i.e. renamed or
+swapped, before a copy with a suffix such as ``.bak``).
+
+Repair
+------
+``prepare`` (every resume: ``run_sweep``, ``run_to_store``, ``simulate --store``,
 ``reproduce``) checks the run in full before continuing it and, if anything committed is wrong,
 rewinds it to its last verified resume point: the latest resume slot whose state passes its
 checksum and ``validate_state`` and that lies before the first damaged chunk (with two slots, a
 damaged current slot falls back to the other one); with none, the run restarts from its seed. A
-run whose structure is broken (its zarr.json unreadable, an array deleted or its metadata
-unreadable, a manifest inconsistent with ``done``) is re-created and restarts. Each repair is
-announced by a ``StoreWarning`` naming what was damaged; nothing wrong is kept, and because the
-dynamics is deterministic the recomputed rows equal the lost ones bit for bit.
-``SweepStore.repair`` (``slider-chain sweep --repair STORE``) does the same for every run without
-needing the sweep's grid (specs are read from the store, or from the copy kept in the
-``resume_state`` attributes when a zarr.json is lost).
+run whose structure is broken (its zarr.json unreadable or of another run, an array deleted or
+its metadata unreadable, a manifest missing or inconsistent with ``done``, a commit record
+missing although data was written) is re-created and restarts. Each repair is announced by a
+``StoreWarning`` naming what was damaged; nothing wrong is kept, and because the dynamics is
+deterministic the recomputed rows equal the lost ones bit for bit. ``SweepStore.repair``
+(``slider-chain sweep --repair STORE``) relocates misplaced directories (see Identity), then
+does the same for every run without needing the sweep's grid (specs are read from the store, or
+from the identity copy when a zarr.json is lost), and ``sweep --repair`` recomputes every run
+that was complete to completion again.
+
+Decision: repair is crash-safe and idempotent by making the store its own journal, with no step
+that is not atomic and no state that is not visible to the checks:
+
+* a rewind is one attribute write (the commit record moved back);
+* a re-creation never deletes the run directory: it first writes the run's zarr.json whole (its
+  spec, ``done = 0``, an empty manifest) in one atomic write, then re-creates each array; from
+  the first write on, nothing of the old content is trusted, and a kill before the arrays are
+  all re-created leaves a run at 0 whose arrays fail the checks, re-created again next time;
+* before discarding rows of a run that was complete, the same single write sets its repair
+  marker ``repair_pending: {done: <committed before>, why}``; the marker is removed only by
+  the commit that completes the run again (``done == total``, same write). So a kill at any
+  later moment leaves a run that ``verify`` reports ("repair pending", exit status 1), that
+  ``repair`` recomputes again (``RepairAction.recompute``), and that the next resume of its
+  sweep completes;
+* relocation is made of renames (see Identity), each atomic, the next call finishing the rest.
+
+A damaged run that was not complete gets no marker: it is rewound, and its sweep continues it
+as it would have (``repair`` does not run incomplete runs further than they were).
 
 The inactive resume slot is only a fallback: after a kill between writing it and the commit it
 holds a newer, uncommitted state, so a mismatch there is expected and never reported as damage;
 it only stops that slot from being used as a fallback.
 
-Stores written before the manifest (store format version 1, runs without ``manifest``; their
-arrays have no ``crc32c`` codec) remain readable. Decision: such *legacy* runs are checked for
+Store formats
+-------------
+Version 3 (this code): manifests of version 2 (bound checksums). Version 2: manifests of version
+1. Version 1: no manifest and no ``crc32c`` codec. Every version remains readable, and opening
+an older store for writing marks it version 3, so that older slider-chain versions refuse to
+write to it.
+
+Decision: a run without a manifest is *legacy* (written before checksums) only if nothing else
+says it was written with them: a run whose arrays' metadata lists the ``crc32c`` codec, or whose
+resume_state records its identity copy (written only by code that writes manifests, including
+sealing), is damaged, not legacy (its manifest was removed: nothing in it can be verified, it is
+re-created). The evidence lives in other files than the manifest (each array's zarr.json), so
+one edit cannot make a checksummed run pass for a legacy one. Legacy runs are checked for
 everything that can be checked without a checksum (every committed chunk present and decodable,
 every committed value finite, the resume state at rest) and a ``StoreWarning`` says once per store
 and process that a changed value cannot be detected in them. The first writer that prepares such
 a run (a resumed or extended sweep, ``simulate --store``, ``reproduce``, ``sweep --repair``)
-*seals* it: after those checks pass it writes a manifest of the stored content, which protects it
-from then on (its arrays keep their codecs; the manifest records ``chunk_codec: null``); a legacy
-run that fails them is re-created and recomputed. Opening a version-1 store for writing marks it
-version 2, so that older slider-chain versions, which do not maintain manifests, refuse to write
-to it.
+*seals* it: after those checks pass it writes a manifest of the stored content (first, then the
+identity copy), which protects it from then on (its arrays keep their codecs; the manifest
+records ``chunk_codec: null``); a legacy run that fails them is re-created and recomputed.
 
 Commit protocol (one writer per store, the driver process)
 ----------------------------------------------------------
@@ -90,10 +159,11 @@ driver receives the next segment from a worker and commits it in this order:
 2. the chain state at its end into ``resume_state[slot']`` with ``slot' != state_slot``: the
    slot the current commit points to is never overwritten (double buffering);
 3. last, one update of the run group's attributes: ``done += n``, ``state_slot = slot'``,
-   ``complete`` and the updated ``manifest``, written together in a single ``zarr.json`` write
-   (``Group.update_attributes``; note that ``group.attrs.update(d)`` would write the file once
-   per key, and a kill between those writes would pair the new ``done`` with the old
-   ``state_slot``). This is the commit point.
+   ``complete`` and the updated ``manifest`` (and the removal of a repair marker when the run is
+   complete), written together in a single ``zarr.json`` write (``Group.update_attributes``;
+   note that ``group.attrs.update(d)`` would write the file once per key, and a kill between
+   those writes would pair the new ``done`` with the old ``state_slot``). This is the commit
+   point.
 
 On restart only the attributes are trusted: the run resumes from ``resume_state[state_slot]``
 after ``done`` half-cycles (``state_slot = -1``: nothing committed, start from the seed), once
@@ -104,16 +174,18 @@ run's data equals an uninterrupted run bit for bit.
 
 Why this is safe: every zarr key (a chunk, a ``zarr.json``) is written by zarr's ``LocalStore``
 to a temporary file then renamed over its key (zarr >= 3.1.3, checked when a store is opened),
-so a reader sees either the old or the new content of a key, never a torn one. Steps 1-3 are
-separate keys, written in order (each write has returned, i.e. reached the operating system,
-before the next starts; ``test_commit_order_and_single_counter_write`` checks the sequence). The
-protection is against the death of processes (SIGKILL, OOM killer, Ctrl-C), not against power
-loss or a kernel crash (no fsync); damage of the files themselves is what the checksums detect.
-A killed write leaves a ``*.partial`` temporary file; the writer removes those of a run before
-resuming it.
+so a reader sees either the old or the new content of a key, never a torn one; the run
+zarr.json files this module writes itself (creation, re-creation) are written the same way.
+Steps 1-3 are separate keys, written in order (each write has returned, i.e. reached the
+operating system, before the next starts; ``test_commit_order_and_single_counter_write`` checks
+the sequence). The protection is against the death of processes (SIGKILL, OOM killer, Ctrl-C),
+not against power loss or a kernel crash (no fsync); damage of the files themselves is what the
+checksums detect. A killed write leaves a ``*.partial`` temporary file; the writer removes those
+of a run before resuming it.
 
 Run creation follows the same rule: the group is created with its spec but without ``done``,
-then the arrays, then ``done = 0`` is set; a group without ``done`` is re-initialised.
+then the arrays, then ``done = 0`` is set; a group without ``done`` and without any chunk file
+is re-initialised (one without ``done`` but with chunks is damage: something was committed).
 Extending a run (a larger ``half_cycles`` than stored) resizes its arrays first and then updates
 ``spec.half_cycles`` and ``complete`` in one write; a kill in between leaves longer arrays
 than the spec says, which the next ``prepare`` resizes back. A stored run never shrinks:
@@ -138,7 +210,7 @@ import glob
 import json
 import math
 import os
-import shutil
+import re
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -150,13 +222,24 @@ from ..records import HalfCycleRecords
 from .grid import PROTOCOL, SCHEMA, RunSpec
 
 FORMAT = "slider-chain-sweep-store"
-#: 2: runs carry a manifest and crc32c-coded arrays (1: before; still readable, see above).
-FORMAT_VERSION = 2
-MANIFEST_VERSION = 1
+#: 3: manifests of format 2 (checksums bound to run, field and chunk); 2: manifests of format 1
+#: and crc32c-coded arrays; 1: neither. Every older format stays readable (see above).
+FORMAT_VERSION = 3
+#: 2: every checksum is seeded with its run_id, field and chunk key (``binding``); 1: unseeded.
+MANIFEST_VERSION = 2
+#: What a format-2 manifest's checksums are bound to (its ``binding`` entry).
+BINDING = "run_id/field/chunk"
 RUNS = "runs"
 SPRINGS = "springs"
 STATE = "resume_state"
 MANIFEST = "manifest"
+#: Run attribute written before a repair discards the committed rows of a complete run, cleared
+#: by the commit that completes it again: ``{"done": half-cycles committed before, "why": ...}``.
+PENDING = "repair_pending"
+#: Directory of the store where ``repair`` moves run directories it must not keep in ``runs/``.
+QUARANTINE = "quarantine"
+#: Name prefix of a run directory being moved by ``repair`` (never the prefix of a run id).
+STAGING = ".relocating-"
 #: Store chunks of the spring array hold at most this many bytes (split along the springs if
 #: a run's ``chunk`` x (N - 1) would exceed it; rows are still aligned with segments).
 _MAX_CHUNK_BYTES = 64 * 2**20
@@ -188,7 +271,8 @@ class Damage:
     rows: tuple | None = None
 
     def describe(self) -> str:
-        where = self.field if self.field in ("zarr.json", "manifest") else f"field {self.field}"
+        where = self.field if self.field in ("zarr.json", "manifest", "directory", "repair pending") \
+            else f"field {self.field}"
         if self.chunk is not None:
             where += f", chunk {self.chunk}"
         if self.rows is not None:
@@ -210,12 +294,12 @@ class IntegrityError(StoreError):
         msg = self.damage[0].line(store)
         if len(self.damage) > 1:
             msg += f" (and {len(self.damage) - 1} more problem(s))"
-        msg += f"; 'slider-chain sweep --verify {store}' lists them, '--repair' recomputes"
+        msg += f"; 'slider-chain sweep --verify {store}' lists them, '--repair' repairs them"
         super().__init__(msg)
 
 
 #: Oldest zarr whose LocalStore writes every key atomically (temp file + rename,
-#: zarr-python PR #3412), which the commit protocol relies on.
+#: https://github.com/zarr-developers/zarr-python/pull/3412), which the commit protocol relies on.
 ZARR_MIN = (3, 1, 3)
 
 
@@ -247,6 +331,20 @@ def crc32c(values, crc: int = 0) -> int:
 
     b = np.ascontiguousarray(values, dtype="<f8")
     return int(google_crc32c.extend(crc, memoryview(b).cast("B")))
+
+
+def chunk_seed(run_id: str, name: str, key: str) -> int:
+    """The CRC-32C a format-2 manifest starts a chunk's checksum from: that of the label
+    ``slider-chain/<run_id>/<name>/<key>`` (``key``: the chunk key, ``"c/3"``, ``"c/3/0"``), so
+    that the same values stored at another run, field or chunk have another checksum."""
+    import google_crc32c
+
+    return int(google_crc32c.value(f"slider-chain/{run_id}/{name}/{key}".encode()))
+
+
+def _manifest_binds(m) -> bool:
+    """Whether a (consistent) manifest's checksums are seeded with ``chunk_seed``."""
+    return isinstance(m, dict) and int(m.get("version", 1)) >= 2
 
 
 def next_segment(done: int, warmup: int, half_cycles: int, chunk: int) -> tuple[int, bool]:
@@ -352,9 +450,9 @@ def _empty_manifest(spec: RunSpec, springs_cols: int | None, codec: str | None =
     chunks = {name: [] for name in RECORD_FIELDS}
     if spec.record_springs:
         chunks[SPRINGS] = []
-    return {"version": MANIFEST_VERSION, "checksum": "crc32c-float64le", "chunk_codec": codec,
-            "chunk_rows": spec.chunk, "springs_cols": springs_cols, "rows": 0, "count": 0,
-            "chunks": chunks, "state": [None, None]}
+    return {"version": MANIFEST_VERSION, "checksum": "crc32c-float64le", "binding": BINDING,
+            "chunk_codec": codec, "chunk_rows": spec.chunk, "springs_cols": springs_cols,
+            "rows": 0, "count": 0, "chunks": chunks, "state": [None, None]}
 
 
 def _springs_cols(n_sliders: int, chunk: int) -> int:
@@ -370,6 +468,106 @@ def _count_chunks(chunks: dict) -> int:
     return n
 
 
+def _read_json(path: Path):
+    """The parsed JSON file, or None if it is missing or unreadable."""
+    try:
+        with open(path) as f:
+            return json.load(f)
+    except (OSError, ValueError):
+        return None
+
+
+def _write_group_json(directory: Path, attrs: dict) -> None:
+    """Write the zarr.json of a group with ``attrs``, atomically (a temporary file renamed over
+    it, as zarr writes keys), creating the directory if needed; the group's arrays are kept."""
+    import uuid
+
+    directory.mkdir(parents=True, exist_ok=True)
+    doc = {"attributes": attrs, "zarr_format": 3, "node_type": "group"}
+    tmp = directory / f"zarr.json.{uuid.uuid4().hex}.partial"
+    try:
+        with open(tmp, "w") as f:
+            f.write(json.dumps(doc, indent=2))
+        os.replace(tmp, directory / "zarr.json")
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+
+
+def _attrs_run_id(attrs) -> str | None:
+    """The run_id recorded in run attributes, if it is the id of the recorded spec."""
+    try:
+        rid = attrs["run_id"]
+        if isinstance(rid, str) and RunSpec.from_dict(attrs["spec"]).run_id == rid:
+            return rid
+    except Exception:  # noqa: BLE001 - unreadable or invalid: no identity
+        pass
+    return None
+
+
+def _identity(directory: Path) -> tuple[str | None, str | None, RunSpec | None]:
+    """(attrs_id, backup_id, backup_spec): the run_id recorded in a run directory's zarr.json
+    and the one of the copy in its resume_state attributes (each None if absent, unreadable or
+    inconsistent with its spec), and that copy's spec."""
+    doc = _read_json(directory / "zarr.json")
+    attrs_id = _attrs_run_id(doc.get("attributes", {})) if isinstance(doc, dict) else None
+    doc = _read_json(directory / STATE / "zarr.json")
+    backup_id, backup_spec = None, None
+    if isinstance(doc, dict) and isinstance(doc.get("attributes"), dict):
+        backup_id = _attrs_run_id(doc["attributes"])
+        if backup_id is not None:
+            backup_spec = RunSpec.from_dict(doc["attributes"]["spec"])
+    return attrs_id, backup_id, backup_spec
+
+
+def _placement(directory: Path) -> tuple[str, str | None]:
+    """Where a run directory belongs by its recorded identity: ("in place", name) if it holds
+    the run its name says (or records no identity at all), ("misplaced", run_id) if it holds
+    another run, ("ambiguous", None) if its zarr.json and its resume_state name two other runs."""
+    attrs_id, backup_id, _ = _identity(directory)
+    ids = {i for i in (attrs_id, backup_id) if i is not None}
+    if not ids or directory.name in ids:
+        return "in place", directory.name
+    if len(ids) == 1:
+        return "misplaced", ids.pop()
+    return "ambiguous", None
+
+
+#: The form of ``RunSpec.run_id`` (a readable summary, then 12 hex digits of its hash).
+_RUN_ID = re.compile(r"2A\S+-[0-9a-f]{12}")
+
+
+def _has_chunks(directory: Path) -> bool:
+    """Whether any array of a run directory has a chunk file (data was written once)."""
+    for c in glob.glob(os.path.join(glob.escape(str(directory)), "*", "c")):
+        for _root, _dirs, files in os.walk(c):
+            if any(not f.endswith(".partial") for f in files):
+                return True
+    return False
+
+
+def _has_crc32c_codec(directory: Path, names) -> bool:
+    """Whether the metadata of any of the arrays ``names`` of a run lists zarr's crc32c codec."""
+    for name in names:
+        doc = _read_json(directory / name / "zarr.json")
+        if isinstance(doc, dict) and any(isinstance(c, dict) and c.get("name") == "crc32c"
+                                         for c in doc.get("codecs", [])):
+            return True
+    return False
+
+
+def _unique_path(p: Path) -> Path:
+    """``p``, or ``p.1``, ``p.2``, ... : the first of them that does not exist."""
+    k, q = 0, p
+    while q.exists():
+        k += 1
+        q = p.with_name(f"{p.name}.{k}")
+    return q
+
+
 _LEGACY_WARNED: set = set()
 
 
@@ -380,6 +578,9 @@ class _Run:
     ``damage`` collects problems; ``structural`` is set when the run cannot be continued at all
     (re-create it); ``first_bad_row`` is the first recorded row of the first damaged data chunk;
     ``resume_points`` maps the resume slots that passed their checks to their ``done``.
+    ``misplaced`` is the run_id recorded in a directory that holds another run than its name
+    says (``ambiguous``: it records two other runs); such a directory is never written to.
+    ``pending`` is the repair marker of a run whose rows a repair discarded (see Repair).
     """
 
     def __init__(self, store: "SweepStore", run_id: str):
@@ -395,11 +596,16 @@ class _Run:
         self.spec: RunSpec | None = None
         self.manifest: dict | None = None
         self.legacy = False
+        self.upgrade = False          # a manifest of format 1 (unbound checksums)
+        self.misplaced: str | None = None
+        self.ambiguous = False
+        self.pending: dict | None = None
+        self.backup_id: str | None = None
         self.arrays: dict = {}
         self.first_bad_row: int | None = None
         self.resume_points: dict[int, int] = {}
-        self.computed: dict = {}      # legacy runs: the checksums of what was read (to seal)
-        self.state_crcs: dict = {}
+        self.computed: dict = {}      # legacy and format-1 runs: bound checksums of what was read
+        self.state_crcs: dict = {}    # ... and of the resume slots
 
     # -------------------------------------------------------------- helpers
     def _bad(self, fld, chunk, what, rows=None, structural=False, row0=None):
@@ -417,6 +623,31 @@ class _Run:
     def recorded(self) -> int:
         return self.info.recorded if self.info is not None else 0
 
+    @property
+    def bound(self) -> bool:
+        """Whether the manifest's checksums are bound to (run, field, chunk)."""
+        return _manifest_binds(self.manifest)
+
+    @property
+    def collect(self) -> bool:
+        """Whether reading collects bound checksums (to seal a legacy run or upgrade a manifest)."""
+        return self.legacy or self.upgrade
+
+    def _seed(self, name, key) -> int:
+        """The seed of a chunk's checksum in this run's manifest (0: format 1)."""
+        return chunk_seed(self.rid, name, key) if self.bound else 0
+
+    @property
+    def was_complete(self) -> bool:
+        """Whether the run was complete before its damage (True when that cannot be known)."""
+        if self.pending is not None:
+            return True
+        if self.info is not None:
+            return self.info.complete or (self.attrs or {}).get("complete") is True
+        if isinstance(self.attrs, dict) and isinstance(self.attrs.get("complete"), bool):
+            return self.attrs["complete"]
+        return True
+
     def field_names(self, springs: bool = True) -> list[str]:
         names = list(RECORD_FIELDS)
         if springs and self.spec is not None and self.spec.record_springs:
@@ -426,59 +657,107 @@ class _Run:
     # -------------------------------------------------------------- attributes
     def open(self) -> "_Run":
         meta = self.dir / "zarr.json"
-        if not meta.is_file():
-            others = [p for p in self.dir.iterdir() if not p.name.endswith(".partial")] \
-                if self.dir.is_dir() else []
-            if others:   # arrays without their group's metadata: the zarr.json was lost
-                self._bad("zarr.json", None, "missing (the run's attributes are lost)", structural=True)
-                self._spec_from_backup()
-            else:        # killed while creating the group: nothing was committed
-                self.uninitialised = True
+        others = [p for p in self.dir.iterdir() if not p.name.endswith(".partial")] \
+            if self.dir.is_dir() else []
+        if not others:    # killed while creating the group: nothing was committed
+            self.uninitialised = True
+            return self
+        # identity: the run_id the directory records, never its name
+        attrs_id, self.backup_id, backup_spec = _identity(self.dir)
+        ids = {i for i in (attrs_id, self.backup_id) if i is not None}
+        if ids and self.rid not in ids:
+            self._misplaced_or_ambiguous(attrs_id, self.backup_id)
+            return self
+        own_backup = backup_spec if self.backup_id == self.rid else None
+        if not meta.is_file():   # arrays without their group's metadata: the zarr.json was lost
+            self._bad("zarr.json", None, "missing (the run's attributes are lost)", structural=True)
+            self.spec = own_backup
             return self
         try:
             self.group = self.store._root[RUNS][self.rid]
             self.attrs = dict(self.group.attrs)
         except Exception as e:  # noqa: BLE001 - any parse error of a damaged file
             self._bad("zarr.json", None, f"unreadable ({_short(e)})", structural=True)
-            self._spec_from_backup()
+            self.spec = own_backup
             return self
+        if attrs_id is not None and attrs_id != self.rid:   # the resume_state names this run
+            self._bad("zarr.json", None, f"holds the attributes of run {attrs_id} (copied from "
+                      "another run), not those of this directory's arrays", structural=True)
+            self.spec = own_backup
+            return self
+        if self.backup_id is not None and self.backup_id != self.rid:
+            self._bad(STATE, None, f"its attributes name run {self.backup_id} (the array was "
+                      "copied from another run)", structural=True)
         if "done" not in self.attrs:
-            self.uninitialised = True
+            if not self.damage and not _has_chunks(self.dir):
+                self.uninitialised = True   # killed between creating the group and done = 0
+                return self
+            if not self.damage:
+                self._bad("zarr.json", None, "commit record (done, state_slot) missing although "
+                          "data was written", structural=True)
+            self.spec = RunSpec.from_dict(self.attrs["spec"]) if attrs_id == self.rid else own_backup
             return self
         try:
             self.info = _info_from_attrs(self.attrs)
         except Exception as e:  # noqa: BLE001
             self._bad("zarr.json", None, f"invalid run record ({_short(e)})", structural=True)
-            self._spec_from_backup()
+            self.spec = own_backup
             return self
         self.spec = self.info.spec
-        if self.rid != self.info.run_id:
+        if self.rid != self.info.run_id:   # (covered by the identity check above)
             self._bad("zarr.json", None, f"belongs to run {self.info.run_id}, not to its directory",
                       structural=True)
             return self
+        if self.structural:
+            return self
+        pend = self.attrs.get(PENDING)
+        if isinstance(pend, dict) and not self.info.complete:
+            self.pending = pend
         m = self.attrs.get(MANIFEST)
         if m is None:
+            # Decision: a run is legacy (written before checksums) only if nothing says it was
+            # written with them: neither its arrays' codecs nor the identity copy in its
+            # resume_state attributes, which only manifest-writing code records.
+            if self.backup_id is not None or _has_crc32c_codec(self.dir, self.field_names() + [STATE]):
+                self._bad("manifest", None, "missing, although the run was written with checksums "
+                          "(its arrays carry crc32c codecs or its resume_state records its "
+                          "identity): the manifest was removed, nothing in the run can be verified",
+                          structural=True)
+                return self
             self.legacy = True
-            return self
-        self._check_manifest(m)
+        else:
+            self._check_manifest(m)
+            if self.structural:
+                return self
+        if self.attrs.get("complete") is True and not self.info.complete and self.pending is None:
+            self._bad("zarr.json", None, f"marked complete, but only {self.info.done} of its "
+                      f"{self.info.total} half-cycles are committed")
         return self
 
-    def _spec_from_backup(self) -> None:
-        """The spec copy in the resume_state array's attributes (runs written with manifests)."""
-        try:
-            with open(self.dir / STATE / "zarr.json") as f:
-                attrs = json.load(f).get("attributes", {})
-            spec = RunSpec.from_dict(attrs["spec"])
-            if spec.run_id == self.rid:
-                self.spec = spec
-        except Exception:  # noqa: BLE001 - no usable copy: the spec is unrecoverable
-            pass
+    def _misplaced_or_ambiguous(self, attrs_id, backup_id) -> None:
+        runs = self.store.path / RUNS
+        if attrs_id is not None and backup_id is not None and attrs_id != backup_id:
+            self.ambiguous = True
+            self._bad("directory", None, f"its zarr.json records run {attrs_id}, its resume_state "
+                      f"run {backup_id}, neither of them {self.rid}: '--repair' moves it to "
+                      f"{QUARANTINE}/")
+            return
+        rid = attrs_id if attrs_id is not None else backup_id
+        self.misplaced = rid
+        if (runs / rid).is_dir() and _placement(runs / rid) == ("in place", rid):
+            todo = f"a duplicate of runs/{rid}: '--repair' moves it to {QUARANTINE}/ (runs/{rid} " \
+                   "is kept as it is)"
+        else:
+            todo = f"a renamed or swapped run directory: '--repair' moves it back to runs/{rid}"
+        self._bad("directory", None, f"holds run {rid} (its recorded run_id), not {self.rid}: {todo}")
 
     def _check_manifest(self, m) -> None:
         spec, info = self.spec, self.info
         try:
             if not isinstance(m, dict) or int(m.get("version", 0)) > MANIFEST_VERSION:
                 raise ValueError("unknown manifest format")
+            if int(m.get("version", 0)) >= 2 and m.get("binding") != BINDING:
+                raise ValueError(f"unknown checksum binding {m.get('binding')!r}")
             if m["chunk_rows"] != spec.chunk:
                 raise ValueError(f"chunk_rows {m['chunk_rows']} != the spec's chunk {spec.chunk}")
             if m["rows"] != info.recorded:
@@ -505,6 +784,7 @@ class _Run:
                       structural=True)
             return
         self.manifest = m
+        self.upgrade = not _manifest_binds(m)
 
     # -------------------------------------------------------------- arrays
     def open_arrays(self, names=None) -> None:
@@ -597,7 +877,7 @@ class _Run:
         per_block = max(1, _VERIFY_BLOCK_VALUES // (C * width))
         good = True
         listed = self.manifest["chunks"][name] if self.manifest is not None else None
-        if self.legacy:
+        if self.collect:
             self.computed.setdefault(name, [])
         for k0 in range(0, nk, per_block):
             k1 = min(nk, k0 + per_block)
@@ -631,19 +911,22 @@ class _Run:
                 crcs = []
                 for blk in self._blocks(name):
                     vals = out[a:b] if blk is None else out[a:b, blk[1]:blk[2]]
-                    crcs.append(crc32c(vals))
                     key = self._key(name, (k,) if blk is None else (k, blk[0]))
+                    c = crc32c(vals, self._seed(name, key))
+                    if self.collect:
+                        crcs.append(c if self.bound else crc32c(vals, chunk_seed(self.rid, name, key)))
                     if listed is not None:
                         want = listed[k] if blk is None else listed[k][blk[0]]
-                        if crcs[-1] != want:
+                        if c != want:
                             self._bad(name, key, "content differs from the manifest's checksum "
-                                      "(a chunk replaced or rewritten)", rows, row0=a)
+                                      "(a chunk replaced, moved, copied from elsewhere or "
+                                      "rewritten)", rows, row0=a)
                             good = False
                     elif not np.all(np.isfinite(vals)):
                         self._bad(name, key, "non-finite values in committed rows (a lost or "
                                   "damaged chunk)", rows, row0=a)
                         good = False
-                if self.legacy:
+                if self.collect:
                     self.computed[name].append(crcs[0] if arr.ndim == 1 else crcs)
         return out if good else None
 
@@ -659,8 +942,9 @@ class _Run:
         except Exception as e:  # noqa: BLE001
             what = "checksum mismatch" if "checksum" in str(e).lower() else f"unreadable ({_short(e)})"
             return None, what
-        c = crc32c(v)
-        self.state_crcs[slot] = c
+        key = self._key(STATE, (slot, 0))
+        c = crc32c(v, self._seed(STATE, key))
+        self.state_crcs[slot] = c if self.bound else crc32c(v, chunk_seed(self.rid, STATE, key))
         if self.manifest is not None:
             entry = self.manifest["state"][slot]
             if not entry:
@@ -698,7 +982,8 @@ class _Run:
         """``"structure"``: metadata and chunk presence; ``"full"``: also every chunk's content
         and the resume slots."""
         self.open()
-        if self.uninitialised or self.structural:
+        if self.uninitialised or self.structural or self.info is None \
+                or self.misplaced is not None or self.ambiguous:
             return self
         if level == "structure":
             # cheap: no array is opened; chunk files by their default keys
@@ -793,7 +1078,7 @@ class SweepStore:
                     "slider_chain_store": {"format": FORMAT, "version": FORMAT_VERSION}})
             self._root = self._open_root(zarr, "a")
             version = self._check_format()
-            if version < FORMAT_VERSION:  # see "Stores written before the manifest"
+            if version < FORMAT_VERSION:  # see "Store formats"
                 self._root.update_attributes(
                     {"slider_chain_store": {"format": FORMAT, "version": FORMAT_VERSION}})
             if RUNS not in self._root:
@@ -913,7 +1198,12 @@ class SweepStore:
         """The committed records of a run (all of them once it is complete); ``springs=False``
         skips reading the spring lengths (an empty [0, 1] array, as for runs without them);
         ``half_cycles`` reads at most that many (the first ones: a prefix of a longer run).
-        Every chunk read is checked; ``IntegrityError`` names the first damaged one."""
+        Every chunk read is checked; ``IntegrityError`` names the first damaged one.
+        ``half_cycles`` must be None or an integer >= 1 (``ValueError`` otherwise)."""
+        if half_cycles is not None and (isinstance(half_cycles, (bool, np.bool_))
+                                        or not isinstance(half_cycles, (int, np.integer))
+                                        or half_cycles < 1):
+            raise ValueError(f"half_cycles must be None or an integer >= 1, got {half_cycles!r}")
         r = self._run(run_id)
         info = r.info
         want = info.spec.half_cycles if half_cycles is None else int(half_cycles)
@@ -981,7 +1271,9 @@ class SweepStore:
 
         A stored run is checked in full first; if anything committed is damaged it is rewound to
         its last verified resume point or re-created (a ``StoreWarning`` says which), and a
-        legacy run is sealed (see the module's Integrity section)."""
+        legacy run is sealed (see the module's Integrity section). A run directory that holds
+        another run (copied, renamed or swapped directories) raises ``IntegrityError``: only
+        ``repair`` moves run directories."""
         self._require_writer()
         rid = spec.run_id
         d = self.path / RUNS / rid
@@ -991,6 +1283,8 @@ class SweepStore:
         r = _Run(self, rid).check("full")
         if r.uninitialised:
             return self._create(spec)
+        if r.misplaced is not None or r.ambiguous:
+            raise IntegrityError(self.path, r.damage)
         if r.info is not None:
             stored = r.info.spec
             if stored.identity() != spec.identity():  # a hash collision or a hand-edited store
@@ -998,8 +1292,9 @@ class SweepStore:
             if spec.record_springs and not stored.record_springs:
                 raise StoreError(f"run {rid} ({spec.describe()}) is stored without spring lengths; "
                                  "rerun with --no-springs (record_springs=False) or use another store")
-        if r.damage or r.legacy:
+        if r.damage or r.legacy or r.upgrade:
             r = self._fix(r, fallback_spec=spec)
+        self._ensure_backup(r)
         stored = r.info.spec
         g = r.group
         target = max(stored.half_cycles, spec.half_cycles)  # a stored run never shrinks
@@ -1010,47 +1305,147 @@ class SweepStore:
             g.update_attributes({"spec": stored.to_dict(),
                                  "complete": r.info.done >= stored.total})
         attrs = dict(g.attrs)
-        return RunWriter(self, g, _info_from_attrs(attrs), attrs[MANIFEST])
+        return RunWriter(self, g, _info_from_attrs(attrs), attrs[MANIFEST],
+                         pending=isinstance(attrs.get(PENDING), dict))
 
     def repair(self) -> list["RepairAction"]:
-        """Check every run in full and fix what is damaged (rewind to the last verified resume
-        point, or re-create); seal legacy runs. Returns what was done per damaged/legacy run.
-        Recomputing the rewound runs is the caller's (``sweep --repair`` runs them again)."""
+        """Put every run directory where its recorded identity says (``_relocate``), then check
+        every run in full and fix what is damaged (rewind to the last verified resume point, or
+        re-create in place); seal legacy runs and upgrade format-1 manifests. Returns what was
+        done per directory. Recomputing is the caller's: ``sweep --repair`` runs every action
+        with ``recompute`` (the runs marked repair-pending, including those of an earlier,
+        interrupted repair) to completion again. Every step is atomic and repeating the call
+        after a kill at any moment finishes the work (see the module's Repair section)."""
         self._require_writer()
-        actions = []
+        actions = self._relocate()
         for rid in self.run_ids():
             _remove_partials(self.path / RUNS / rid, deep=True)
             r = _Run(self, rid).check("full")
-            if r.uninitialised or (r.ok and not r.legacy):
+            if r.uninitialised:
                 continue
-            was_complete = r.info.complete if r.info is not None else True
+            if r.misplaced is not None or r.ambiguous:   # only if a move failed just now
+                actions.append(RepairAction(rid, list(r.damage), None, "left in place (it holds "
+                                            "another run); move it out of runs/ by hand", None,
+                                            False, ok=False))
+                continue
+            if r.ok and not r.legacy and not r.upgrade:
+                self._ensure_backup(r)
+                if r.pending is not None:
+                    actions.append(RepairAction(
+                        rid, [], r.spec, f"repair pending (an earlier repair was interrupted at "
+                        f"{r.info.done} of {r.info.total} half-cycles): recomputing it to completion",
+                        r.info.done, True))
+                continue
             damage = list(r.damage)
             if r.spec is None:
                 actions.append(RepairAction(rid, damage, None, "cannot be repaired: its spec is "
                                             "lost with its zarr.json (a run written before "
                                             "manifests); rerun the sweep command that made it to "
-                                            "recompute it", None, False))
+                                            "recompute it", None, False, ok=False))
                 continue
             fixed = self._fix(r, fallback_spec=r.spec, warn=False)
+            self._ensure_backup(fixed)
+            if fixed.info is None or not fixed.ok:
+                actions.append(RepairAction(rid, damage, None, "could not be repaired: "
+                                            + "; ".join(d.describe() for d in fixed.damage[:2]),
+                                            None, False, ok=False))
+                continue
             if not damage:
-                what = "sealed (manifest added to a run written before checksums)"
+                what = ("no manifest: sealed (manifest added to a run written before checksums)"
+                        if r.legacy else "manifest of format 1: checksums bound to run, field "
+                        "and chunk (manifest format 2)")
             elif fixed.info.done == 0:
                 what = "re-created: recomputed from its start"
             else:
                 what = f"rewound to its verified resume point after {fixed.info.done} half-cycles"
+            if damage and fixed.pending is None:
+                what += " (it was not complete: its sweep continues it)"
             actions.append(RepairAction(rid, damage, fixed.info.spec, what, fixed.info.done,
-                                        was_complete and bool(damage)))
+                                        fixed.pending is not None))
+        return actions
+
+    def quarantined(self) -> list[tuple[str, str | None]]:
+        """(name, recorded run_id or None) of every directory ``repair`` moved to quarantine/."""
+        q = self.path / QUARANTINE
+        if not q.is_dir():
+            return []
+        out = []
+        for p in sorted(q.iterdir()):
+            if p.is_dir():
+                a, b, _ = _identity(p)
+                out.append((p.name, a or b))
+        return out
+
+    def _relocate(self) -> list["RepairAction"]:
+        """Move every run directory that holds another run than its name says to the name of
+        its recorded run_id, or to quarantine/ when that name holds that run already (a
+        duplicate) or its identity is ambiguous. The run in place is never touched.
+
+        Two passes of atomic renames: first every such directory is renamed to ``STAGING +
+        name`` (a name no run has), which frees the names of swapped directories; then each
+        staged one is renamed to its run's name, if free, or into quarantine/. A kill between
+        renames leaves directories that are still misplaced (or staged): the next call finishes.
+
+        Decision: when several staged directories hold the same run, the one with the most
+        committed half-cycles goes in place (ties: one named like a run, i.e. renamed or
+        swapped, before a copy with a suffix such as ``.bak``); the others go to quarantine/."""
+        runs = self.path / RUNS
+        for name in self.run_ids():
+            if not name.startswith(STAGING) and _placement(runs / name)[0] != "in place":
+                os.rename(runs / name, _unique_path(runs / (STAGING + name)))
+
+        def rank(name):
+            done = (_read_json(runs / name / "zarr.json") or {}).get("attributes", {}).get("done")
+            named_like_a_run = _RUN_ID.fullmatch(name[len(STAGING):]) is not None
+            return (-done if isinstance(done, int) else 1, not named_like_a_run, name)
+
+        actions = []
+        for name in sorted((n for n in self.run_ids() if n.startswith(STAGING)), key=rank):
+            src, orig = runs / name, name[len(STAGING):]
+            kind, rid = _placement(src)
+            if kind == "misplaced" and not (runs / rid).exists():
+                os.rename(src, runs / rid)
+                actions.append(RepairAction(orig, [Damage(orig, "directory", None, f"holds run {rid}")],
+                                            None, f"moved to runs/{rid} (its recorded run_id)",
+                                            None, False))
+                continue
+            (self.path / QUARANTINE).mkdir(exist_ok=True)
+            dest = _unique_path(self.path / QUARANTINE / orig)
+            os.rename(src, dest)
+            if kind == "misplaced":
+                why = (f"holds run {rid}, and runs/{rid} holds that run already: a duplicate; "
+                       f"runs/{rid} is kept as it is")
+            elif kind == "ambiguous":
+                why = "its zarr.json and its resume_state record two other runs"
+            else:
+                why = "its recorded identity is unreadable"
+            actions.append(RepairAction(orig, [Damage(orig, "directory", None, why)], None,
+                                        f"moved to {QUARANTINE}/{dest.name}; check it and delete it",
+                                        None, False))
         return actions
 
     def _fix(self, r: _Run, fallback_spec: RunSpec, warn: bool = True) -> _Run:
-        """Rewind or re-create a damaged run; seal a sound legacy run. Returns the run reopened."""
+        """Rewind or re-create a damaged run; seal a sound legacy run or upgrade a sound format-1
+        manifest. Returns the run reopened. A run that was complete gets the repair marker
+        (``PENDING``) in the same write that discards its rows."""
         rid = r.rid
-        if r.ok and r.legacy:
+        if r.misplaced is not None or r.ambiguous:   # never write over another run
+            raise IntegrityError(self.path, r.damage)
+        if r.ok and (r.legacy or r.upgrade):
             self._seal(r)
             return _Run(self, rid).open()
         spec = r.spec if r.spec is not None else fallback_spec
+        if spec.run_id != rid:
+            raise StoreError(f"store {str(self.path)!r}: refusing to write run {spec.run_id} into "
+                             f"the directory of run {rid}")
         if r.info is not None:
             spec = spec.replace(half_cycles=max(spec.half_cycles, r.info.spec.half_cycles))
+        pending = None
+        if r.was_complete:
+            before = (r.pending or {}).get("done")
+            if before is None:
+                before = r.info.done if r.info is not None else spec.total
+            pending = {"done": int(before), "why": "; ".join(d.describe() for d in r.damage[:2])}
         point = None
         if not r.structural and not r.legacy:
             bad = r.first_bad_row if r.first_bad_row is not None else math.inf
@@ -1068,14 +1463,14 @@ class SweepStore:
             warnings.warn(f"store {str(self.path)!r}, run {rid}: {head}{more}; {action}",
                           StoreWarning, stacklevel=3)
         if point is None:
-            shutil.rmtree(self.path / RUNS / rid)
-            self._create(spec)
+            self._reset(r, spec, pending)
         else:
-            self._rewind(r, *point)
+            self._rewind(r, *point, pending=pending)
         return _Run(self, rid).open()
 
-    def _rewind(self, r: _Run, done: int, slot: int) -> None:
-        """Move the commit point back to ``done`` (resume slot ``slot``), in one attribute write."""
+    def _rewind(self, r: _Run, done: int, slot: int, pending: dict | None = None) -> None:
+        """Move the commit point back to ``done`` (resume slot ``slot``), in one attribute write
+        (with the repair marker ``pending``, if given)."""
         spec, C = r.spec, r.spec.chunk
         rows = _recorded(spec, done)
         nk = math.ceil(rows / C)
@@ -1085,39 +1480,57 @@ class SweepStore:
             if rows % C:   # the last chunk is only partly committed now: checksum its prefix
                 a = (nk - 1) * C
                 vals = np.asarray(r.arrays[name][a:rows])
-                lst[-1] = crc32c(vals) if vals.ndim == 1 else \
-                    [crc32c(vals[:, b[1]:b[2]]) for b in r._blocks(name)]
+                if vals.ndim == 1:
+                    lst[-1] = crc32c(vals, r._seed(name, r._key(name, (nk - 1,))))
+                else:
+                    lst[-1] = [crc32c(vals[:, b[1]:b[2]], r._seed(name, r._key(name, (nk - 1, b[0]))))
+                               for b in r._blocks(name)]
             m["chunks"][name] = lst
         m["rows"] = rows
         m["count"] = _count_chunks(m["chunks"])
         m["state"] = [m["state"][s] if s == slot else None for s in (0, 1)]
-        r.group.update_attributes({"done": done, "state_slot": slot, "complete": False, MANIFEST: m})
+        upd = {"done": done, "state_slot": slot, "complete": False, MANIFEST: m}
+        if pending is not None:
+            upd[PENDING] = pending
+        r.group.update_attributes(upd)
 
     def _seal(self, r: _Run) -> None:
-        """Write the manifest of a legacy run from the checksums of its (checked) content."""
+        """Write the manifest of a legacy run, or the format-2 manifest of a run with a format-1
+        one, from the bound checksums of its (checked) content; the resume slots that passed
+        their checks are listed, the others not (they are fallbacks only)."""
         cols = r.arrays[SPRINGS].chunks[1] if SPRINGS in r.arrays else None
-        m = _empty_manifest(r.spec, cols, codec=None)
+        codec = r.manifest.get("chunk_codec") if r.manifest is not None else None
+        m = _empty_manifest(r.spec, cols, codec=codec)
         for name in r.field_names():
             m["chunks"][name] = list(r.computed.get(name, []))
         m["rows"] = r.recorded
         m["count"] = _count_chunks(m["chunks"])
-        if r.info.state_slot >= 0:
-            m["state"][r.info.state_slot] = {"done": r.info.done,
-                                             "crc": r.state_crcs[r.info.state_slot]}
-        r.group[STATE].update_attributes({"run_id": r.rid, "spec": r.spec.to_dict()})
+        for slot, done_s in r.resume_points.items():
+            m["state"][slot] = {"done": done_s, "crc": r.state_crcs[slot]}
+        # the manifest first: a kill before the identity copy leaves a sealed run, never a run
+        # that looks checksummed without a manifest (which would be recomputed)
         r.group.update_attributes({MANIFEST: m})
+        self._ensure_backup(_Run(self, r.rid).open())
 
-    def _create(self, spec: RunSpec) -> "RunWriter":
-        from .. import __version__
+    def _ensure_backup(self, r: _Run) -> None:
+        """Write the identity copy (run_id, spec) into the resume_state attributes if missing."""
+        if r.group is None or r.info is None or r.manifest is None or r.backup_id == r.rid:
+            return
+        r.group[STATE].update_attributes({"run_id": r.rid, "spec": r.info.spec.to_dict()})
 
-        runs = self._root[RUNS]
+    def _run_attrs(self, spec: RunSpec, created: str | None = None) -> dict:
+        from ..version import __version__
+
+        return {"run_id": spec.run_id, "spec": spec.to_dict(), "schema": SCHEMA,
+                "protocol": PROTOCOL, "fields": list(RECORD_FIELDS),
+                "created": created if isinstance(created, str) and created else
+                datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+                "slider_chain_version": __version__}
+
+    def _create_arrays(self, g, spec: RunSpec) -> int | None:
+        """(Re-)create every array of a run, empty; returns the springs' columns per chunk."""
         rid = spec.run_id
         comp = _compressors()
-        base = {"run_id": rid, "spec": spec.to_dict(), "schema": SCHEMA, "protocol": PROTOCOL,
-                "fields": list(RECORD_FIELDS),
-                "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-                "slider_chain_version": __version__}
-        g = runs.create_group(rid, attributes=base, overwrite=True)
         H, C, N = spec.half_cycles, spec.chunk, spec.params.n_sliders
         for name in RECORD_FIELDS:
             g.create_array(name, shape=(H,), chunks=(C,), dtype="float64",
@@ -1131,9 +1544,36 @@ class SweepStore:
         g.create_array(STATE, shape=(2, N + 2), chunks=(1, N + 2), dtype="float64",
                        fill_value=math.nan, compressors=comp, overwrite=True,
                        attributes={"run_id": rid, "spec": spec.to_dict()})
+        return cols
+
+    def _create(self, spec: RunSpec) -> "RunWriter":
+        """A new run (or one whose creation was killed: nothing committed): the group with its
+        spec but no commit record, then its arrays, then ``done = 0``."""
+        rid = spec.run_id
+        _write_group_json(self.path / RUNS / rid, self._run_attrs(spec))
+        g = self._root[RUNS][rid]
+        cols = self._create_arrays(g, spec)
         m = _empty_manifest(spec, cols)
         g.update_attributes({"done": 0, "state_slot": -1, "complete": False, MANIFEST: m})
         return RunWriter(self, g, _info_from_attrs(dict(g.attrs)), m)
+
+    def _reset(self, r: _Run, spec: RunSpec, pending: dict | None) -> None:
+        """Re-create a damaged run in its directory, which is never deleted: first its zarr.json
+        is written whole (spec, ``done = 0``, an empty manifest and the repair marker) in one
+        atomic write, from which on nothing committed is trusted; then every array is created
+        anew. A kill in between leaves a run at 0 whose arrays fail the checks, re-created
+        again by the next writer, with its marker."""
+        if spec.run_id != r.rid:
+            raise StoreError(f"refusing to re-create run {spec.run_id} in the directory of {r.rid}")
+        N, C = spec.params.n_sliders, spec.chunk
+        cols = _springs_cols(N, C) if spec.record_springs else None
+        attrs = self._run_attrs(spec, (r.attrs or {}).get("created"))
+        attrs.update({"done": 0, "state_slot": -1, "complete": False,
+                      MANIFEST: _empty_manifest(spec, cols)})
+        if pending is not None:
+            attrs[PENDING] = pending
+        _write_group_json(r.dir, attrs)
+        self._create_arrays(self._root[RUNS][r.rid], spec)
 
     @staticmethod
     def _resize(g, stored: RunSpec, H: int) -> None:
@@ -1156,13 +1596,16 @@ def _sorted_infos(infos: list[RunInfo]) -> list[RunInfo]:
 
 @dataclass
 class RunCheck:
-    """The result of checking one run (``SweepStore.verify``)."""
+    """The result of checking one run directory (``SweepStore.verify``). ``damage`` includes a
+    pending repair (a run whose rows a killed repair discarded) and a misplaced directory."""
 
     run_id: str
     info: RunInfo | None
     damage: list = field(default_factory=list)
     legacy: bool = False
     resume_points: dict = field(default_factory=dict)
+    pending: dict | None = None
+    upgrade: bool = False          # a sound run whose manifest has format 1
 
     @property
     def ok(self) -> bool:
@@ -1170,25 +1613,36 @@ class RunCheck:
 
     @classmethod
     def of(cls, r: _Run) -> "RunCheck":
-        return cls(r.rid, r.info, list(r.damage), r.legacy, dict(r.resume_points))
+        damage = list(r.damage)
+        if r.pending is not None:
+            done = r.pending.get("done", "?")
+            damage.append(Damage(r.rid, "repair pending", None, (
+                f"{r.info.done} of {r.info.total} half-cycles committed: a repair discarded "
+                f"damaged rows of this complete run ({done} committed before) and was stopped "
+                "before it recomputed them; rerun 'slider-chain sweep --repair' (or its sweep) "
+                "to complete it")))
+        return cls(r.rid, None if r.misplaced or r.ambiguous else r.info, damage, r.legacy,
+                   dict(r.resume_points), r.pending, r.upgrade and r.ok)
 
 
 @dataclass
 class RepairAction:
-    """What ``SweepStore.repair`` did to one run."""
+    """What ``SweepStore.repair`` did to one run directory."""
 
-    run_id: str
+    run_id: str         # the directory's name (a moved directory: its old name)
     damage: list
     spec: RunSpec | None
     action: str
     done: int | None
     recompute: bool     # the run was complete before the damage: run it to completion again
+    ok: bool = True     # False: it could not be repaired (``action`` says what to do)
 
 
 class RunWriter:
     """Commits the segments of one run in order (see the module's commit protocol)."""
 
-    def __init__(self, store: SweepStore, group, info: RunInfo, manifest: dict):
+    def __init__(self, store: SweepStore, group, info: RunInfo, manifest: dict,
+                 pending: bool = False):
         self._store = store
         self._g = group
         self.run_id = info.run_id
@@ -1196,6 +1650,8 @@ class RunWriter:
         self.done = info.done
         self.state_slot = info.state_slot
         self._manifest = copy.deepcopy(manifest)
+        self._bound = _manifest_binds(manifest)
+        self._pending = pending
         self._fields = [group[name] for name in RECORD_FIELDS]
         self._springs = group[SPRINGS] if self.spec.record_springs else None
         self._state = group[STATE]
@@ -1212,6 +1668,9 @@ class RunWriter:
         s = self.spec
         return next_segment(self.done, s.warmup, s.half_cycles, s.chunk)
 
+    def _seed(self, name: str, key: str) -> int:
+        return chunk_seed(self.run_id, name, key) if self._bound else 0
+
     def resume_state(self) -> np.ndarray | None:
         """The committed state vector (u, theta, offset), or None to start from the seed; its
         checksum is checked against the manifest (``IntegrityError`` if it changed)."""
@@ -1219,8 +1678,8 @@ class RunWriter:
             return None
         v = np.asarray(self._state[self.state_slot])
         entry = self._manifest["state"][self.state_slot]
-        if not entry or crc32c(v) != int(entry["crc"]):
-            key = self._state.metadata.encode_chunk_key((self.state_slot, 0))
+        key = self._state.metadata.encode_chunk_key((self.state_slot, 0))
+        if not entry or crc32c(v, self._seed(STATE, key)) != int(entry["crc"]):
             raise IntegrityError(self._store.path, [Damage(
                 self.run_id, STATE, key, f"slot {self.state_slot} (after {self.done} half-cycles): "
                 "content differs from the manifest's checksum (the state was altered)")])
@@ -1231,12 +1690,15 @@ class RunWriter:
         k = i // C
         lst = m["chunks"][name]
         if vals.ndim == 1:
-            new = [crc32c(vals)]
+            key = self._fields[0].metadata.encode_chunk_key((k,))
+            new = [crc32c(vals, self._seed(name, key))]
             old = [lst[k]] if i % C else None
         else:
             cols = self._springs.chunks[1]
             blocks = range(math.ceil(vals.shape[1] / cols))
-            new = [crc32c(vals[:, j * cols:(j + 1) * cols]) for j in blocks]
+            enc = self._springs.metadata.encode_chunk_key
+            new = [crc32c(vals[:, j * cols:(j + 1) * cols], self._seed(name, enc((k, j))))
+                   for j in blocks]
             old = lst[k] if i % C else None
         if i % C == 0:
             if len(lst) != k:
@@ -1284,10 +1746,16 @@ class RunWriter:
         if state.shape != (self.spec.params.n_sliders + 2,) or not np.all(np.isfinite(state)):
             raise RuntimeError(f"run {self.run_id}: invalid resume state")
         self._state[slot] = state
-        m["state"][slot] = {"done": start + n, "crc": crc32c(state)}
-        self._g.update_attributes({"done": start + n, "state_slot": slot,
-                                   "complete": start + n >= self.total, MANIFEST: m})
+        key = self._state.metadata.encode_chunk_key((slot, 0))
+        m["state"][slot] = {"done": start + n, "crc": crc32c(state, self._seed(STATE, key))}
+        upd = {"done": start + n, "state_slot": slot, "complete": start + n >= self.total,
+               MANIFEST: m}
+        if self._pending and start + n >= self.total:
+            upd[PENDING] = None     # complete again: the repair is done (same write)
+        self._g.update_attributes(upd)
         self._manifest = m
+        if PENDING in upd:
+            self._pending = False
         self.done = start + n
         self.state_slot = slot
         return True
