@@ -48,36 +48,39 @@ reproduce-report: setup
 
 # The committed agents: 3 seeds x {PPO, SAC} x {unjam, position} with the budgets of
 # agents/hyperparams/*.yml (one core each; ~3.5 h in total on this machine), then the models
-# (model.zip, vecnormalize.pkl, run.json, eval/) are copied to agents/models/.
+# (model.zip, vecnormalize.pkl, run.json, eval/) are copied to agents/models/. --force: a run
+# directory left by an earlier invocation is trained again from scratch.
 SEEDS ?= 1 2 3
 agents-train: setup
 	for algo in ppo sac; do for task in unjam position; do for s in $(SEEDS); do \
 	  NUMBA_NUM_THREADS=1 $(VENV)/bin/slider-chain train --algo $$algo --task $$task --seed $$s \
 	    --out runs/$${algo}_$${task}_s$$s --eval-freq $$([ $$task = unjam ] && echo 5000 || echo 10000) \
-	    --no-progress-bar || exit 1; \
+	    --no-progress-bar --force || exit 1; \
 	  mkdir -p agents/models/$${algo}_$${task}_s$$s/eval; \
 	  cp runs/$${algo}_$${task}_s$$s/model.zip runs/$${algo}_$${task}_s$$s/vecnormalize.pkl \
 	     runs/$${algo}_$${task}_s$$s/run.json agents/models/$${algo}_$${task}_s$$s/; \
 	  cp runs/$${algo}_$${task}_s$$s/eval/*.npz agents/models/$${algo}_$${task}_s$$s/eval/; \
 	done; done; done
 
-# The evaluation tables of agents/results/ (and the README): every policy on the 128 eval states.
+# The evaluation tables of agents/results/ (and the README): every policy on the 128 eval states
+# (the only target that writes agents/results: evaluate writes to ./slider-chain-out by default);
+# the searches and episodes run on two processes and are cached per state; then the learning curves.
 agents-evaluate: setup
-	NUMBA_NUM_THREADS=1 $(VENV)/bin/slider-chain evaluate --task unjam --out agents/results --quiet \
+	NUMBA_NUM_THREADS=1 $(VENV)/bin/slider-chain evaluate --task unjam --out agents/results --workers 2 \
 	  --policy best-fixed --policy eq11 --policy tension \
 	  --policy "PPO=agents/models/ppo_unjam_s*/model.zip" --policy "SAC=agents/models/sac_unjam_s*/model.zip" \
 	  --policy per-state
-	NUMBA_NUM_THREADS=1 $(VENV)/bin/slider-chain evaluate --task position --out agents/results --quiet \
+	NUMBA_NUM_THREADS=1 $(VENV)/bin/slider-chain evaluate --task position --out agents/results --workers 2 \
 	  --policy best-fixed --policy best-fixed:0.15 --policy eq11 --policy tension \
 	  --policy "PPO=agents/models/ppo_position_s*/model.zip" --policy "SAC=agents/models/sac_position_s*/model.zip" \
 	  --policy per-state --reference best-fixed:0.15
 	$(VENV)/bin/slider-chain evaluate --task unjam --curves "agents/models/*_unjam_s*" --out agents/results
 	$(VENV)/bin/slider-chain evaluate --task position --curves "agents/models/*_position_s*" --out agents/results
 
-# The agents of the randomised chains (issue 12): the whole grid (algorithm x task x observation x
-# seed, budgets in agents/hyperparams/*_random_*.yml), two runs at a time on one core each, through
-# the local pool (add ENGINE=ray [ADDRESS=auto] for a cluster). Resumable: stop it at any moment
-# and run it again; completed runs are skipped. Each completed run's model files are copied to
+# The agents of the randomised chains: the whole grid (algorithm x task x observation x seed,
+# budgets in agents/hyperparams/*_random_*.yml), two runs at a time on one core each, through the
+# local pool (add ENGINE=ray [ADDRESS=auto] for a cluster). Resumable: stop it at any moment and
+# run it again; completed runs are skipped. Each completed run's model files are copied to
 # agents/models/<run>/.
 ENGINE ?= local
 ADDRESS ?=
@@ -86,11 +89,10 @@ agents-random-train: setup
 	  $(if $(ADDRESS),--address $(ADDRESS)) --models agents/models --pairs
 
 # The tables of agents/results/random_*_table.md (and the README): every baseline, ceiling and
-# learned policy on eval entries 0-383 and the 512 extrapolation entries; the searches run on two
-# processes and are cached; then the learning curves.
+# learned policy on eval entries 0-383 and the 512 extrapolation entries; then the learning curves.
 agents-random-evaluate: setup
-	NUMBA_NUM_THREADS=1 $(VENV)/bin/slider-chain evaluate --task random_unjam --out agents/results --quiet --workers 2 \
-	  --policy best-fixed --policy oracle --policy eq11-true --policy probe --policy start-theta \
+	NUMBA_NUM_THREADS=1 $(VENV)/bin/slider-chain evaluate --task random_unjam --out agents/results --workers 2 \
+	  --policy best-fixed --policy oracle --policy eq11 --policy probe --policy start-theta \
 	  --policy "PPO full=agents/models/random_unjam_ppo_full_s*/model.zip" \
 	  --policy "SAC full=agents/models/random_unjam_sac_full_s*/model.zip" \
 	  --policy "PPO partial=agents/models/random_unjam_ppo_partial_s*/model.zip" \
@@ -98,13 +100,19 @@ agents-random-evaluate: setup
 	  --policy "SAC partial=agents/models/random_unjam_sac_partial_s*/model.zip" \
 	  --policy "SAC full, 512 pairs=agents/models/random_unjam_sac_full_pairs512_s*/model.zip" \
 	  --policy per-state --policy planner
-	NUMBA_NUM_THREADS=1 $(VENV)/bin/slider-chain evaluate --task random_position --out agents/results --quiet --workers 2 \
-	  --policy best-fixed --policy best-fixed:0.15 --policy oracle --policy eq11-true --policy probe --policy start-theta \
+	NUMBA_NUM_THREADS=1 $(VENV)/bin/slider-chain evaluate --task random_position --out agents/results --workers 2 \
+	  --policy best-fixed --policy best-fixed:0.15 --policy oracle --policy eq11 --policy probe --policy start-theta \
 	  --policy "PPO full=agents/models/random_position_ppo_full_s*/model.zip" \
 	  --policy "SAC full=agents/models/random_position_sac_full_s*/model.zip" \
 	  --policy per-state --policy planner
 	$(VENV)/bin/slider-chain evaluate --task random_unjam --curves "agents/models/random_unjam_*" --out agents/results
 	$(VENV)/bin/slider-chain evaluate --task random_position --curves "agents/models/random_position_*" --out agents/results
+
+# This documentation site (mkdocs-material + mkdocstrings; docs/, mkdocs.yml) into site/
+# (git-ignored), built strictly: a warning is an error. `.venv/bin/mkdocs serve` previews it.
+.PHONY: docs
+docs: setup
+	NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs build --strict --site-dir site
 
 # numba's on-disk cache does not notice edits of a jitted function's callees in other files:
 # clear it after changing a kernel.

@@ -1,97 +1,128 @@
-"""Baseline controllers of the slider-chain tasks, with the SB3 ``predict`` interface.
+"""Policies, rollouts and searches of the slider-chain tasks, with the SB3 ``predict`` interface.
 
-Every policy here has ``predict(obs, state=None, episode_start=None, deterministic=True) ->
-(actions, state)`` like an SB3 model: ``obs`` is one observation (shape (dim,)) or a batch
-(shape (K, dim)); the actions have shape (1,) or (K, 1) (float32 in [-1, 1]). They decode what
-they need from the observation with ``ObservationDecoder``, which is built from the env's own
-``observer`` (``slider_env.envs.observations.ObservationBuilder``), physical parameters and
-``two_amp_max``, so nothing is hard-coded about the layout:
+Every policy has ``predict(obs, state=None, episode_start=None, deterministic=True) ->
+(actions, state)`` like an SB3 model (obs (dim,) or a batch (K, dim); actions (1,) or (K, 1),
+float32 in [-1, 1]). Rules decode what they read with ``ObservationDecoder`` (from the env's
+``observer.layout`` and context space); 2A* and the eq.-11 slope l0 (N/2) tan(alpha) / mu_d are
+the known point's (one-point context) or decoded from the context features (``context_obs=True``),
+and a rule that needs them refuses a hidden context. With d the distance left (unjam: to D;
+position: to the window's centre) and a swing |d theta| = |theta| + A:
 
-* ``FixedAmplitude(two_amp)``: the paper's protocol, the same 2A every half-cycle (reads
-  nothing).
-* ``Eq11Feedback(decoder, safety)``: inverts eq. 11 for the distance left d (decoded from the
-  progress entry of the observation: unjam d = D - x, position d = D - x to the window's centre)
-  and theta (decoded from the theta / A_max entry): the next swing s = 2A* + safety * d / 7500,
-  i.e. 2A = 2 (s - |theta|), clipped to [0, 2A_max]. Works with the full and the partial view.
-* ``TensionHeuristic(decoder, ...)``: the eq.-11 swing corrected by what the spring tensions say
-  (full view only; see its docstring).
-* ``PerStateBest``: for each start state of a bank, the best fixed amplitude found by search on
-  that very state. It sees the future (it has tried every amplitude on the state it is asked
-  about), so it is a bound on what a fixed-amplitude-per-state choice can give, reported as the
-  headroom, not a policy. It recognises a start state by its exact observation and carries the
-  chosen amplitude through the episode in the SB3 ``state``.
+* ``FixedAmplitude(2A)``: the same 2A every half-cycle; ``ContextOracle(dec, c)``: 2A = c x 2A*.
+* ``Eq11Feedback(dec, safety)``: the next swing s = 2A* + safety d / slope, 2A = 2 (s - |theta|).
+* ``TensionHeuristic(dec, safety, gain, dead_ref)``: eq. 11 with 2A* + gain (dead_swing(obs) -
+  dead_ref) for 2A* (the spring tensions: full view of a known point).
+* ``ProbingRule(dec, first_swing, safety, growth, C)``: swings ``first_swing``, then ``growth`` x
+  the last swing while nothing creeps; a creeping swing s with jump j > ``ONSET_JUMP`` estimates
+  2A* ~ s C / (C + j), and every later swing is 2A*_est (1 + safety d / C).
+  ``StartThetaRule(dec, safety, k, C)`` starts from 2A*_est = k x 2 |theta_0| instead. C: mean of
+  slope x 2A* over the tuning states' contexts (``train_C``).
+* ``SimulatorPlanner``: plans of one or two swings searched on a copy of the env (a ceiling).
+* ``make_policy(spec, env, task)``: any of these (and a saved SB3 model) from a JSON-able spec.
 
-The searches (``best_fixed_amplitude``, ``per_state_table``, ``tune_eq11``, ``tune_tension``)
-run fixed-order episodes on a bank with ``rollout`` and cache their results (JSON/npz) in the
-cache directory (``$SLIDER_CHAIN_AGENTS_CACHE``, else ``~/.cache/slider-chain/agents``): a
-search is a pure function of the task, the env kwargs, the bank and the grid.
+Per-state results (``state_results``): the searches and the evaluation run a job on each bank
+entry: "outcomes" (success, heat and half-cycles of a list of policy specs' episodes) or
+"episode" (one policy's episode with its trace). Missing states are computed in chunks on
+``slider_env.parallel.parallel_map`` (``workers`` processes: the argument, else
+``$SLIDER_CHAIN_AGENT_WORKERS``, else 1); each state's result is a JSON file in
+``cache_dir()/<job>/`` (``$SLIDER_CHAIN_AGENTS_CACHE``, else ``~/.cache/slider-chain/agents``)
+named by the hash of the job, the env id, its registration and env kwargs, the bank, the state's
+bits (``Bank.fingerprint``), the payload (policy specs, with a model file's digest) and the exact
+solver's version: neither results nor keys depend on the chunking or the number of workers. A
+cached result is validated on read (fields, lengths, types, finite values) and recomputed if it
+fails; ``use_cache=False`` only skips reading.
 
-Selection rule of every search (``select_best``): the highest success rate first, then the
-lowest mean heat over *all* episodes of the bank, a failure counted with the heat it spent up to
-the end of its episode (truncation at the 200-half-cycle budget, or the overshoot that ended it);
-ties go to the smaller parameter.
+Searches on the first ``n_train`` / ``n_rules`` entries of the train bank (``GRIDS`` by kind of
+context and env task): ``best_fixed`` (2A on ``fixed``, refined by ``fixed_refine`` over +-1 step
+around the best when set), ``tune_oracle`` (c on ``oracle``, extended by ``oracle_below`` when the
+best is its lowest), ``tune_rule`` (the specs of a rule: eq11 safety; tension gain x safety; probe
+first swing x safety; start-theta k x safety), and ``per_state_bound`` (each state's best fixed
+amplitude on ``per_state``, x the state's 2A* when ``per_state_relative``, refined by
+``per_state_refine`` around its best: a bound, as it has seen every amplitude's outcome). Every
+selection (``select_best``): the highest success rate (within a tolerance), then the lowest mean
+heat over all episodes (a failure counted with the heat spent until its end), then the smaller
+parameter (a rule spec's index).
 """
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import json
 import math
 import os
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
-from typing import Callable, Sequence
+from typing import Sequence
 
 import numpy as np
 
-#: The tasks and their registered env ids.
-TASK_ENV_IDS = {"unjam": "SliderChain-v0", "position": "SliderChainPosition-v0"}
-#: The randomised tasks (issue 12: physical parameters drawn per episode, hidden; baselines in
-#: ``agents.random_baselines``) and their env ids; their env's own task name is the part after
-#: "random_" (``env_task``).
-RANDOM_TASK_ENV_IDS = {"random_unjam": "SliderChainRandom-v0", "random_position": "SliderChainRandomPosition-v0"}
-ALL_TASK_ENV_IDS = {**TASK_ENV_IDS, **RANDOM_TASK_ENV_IDS}
+from slider_env.envs.banks import get_banks
+from slider_env.parallel import ParallelMapError, parallel_map
+from slider_env.physics.layout import EXACT_SOLVER_VERSION
 
-#: Default grid of the fixed-amplitude searches: 2A from 0.0072 to 0.0146, step 2e-5 (371 values).
-#: Below 2A* = 0.007276 nothing creeps (an unjam episode is truncated after 200 half-cycles,
-#: heat ~1.4); above 0.0146 a position episode always overshoots and unjam heat only grows.
-DEFAULT_GRID = tuple(round(0.0072 + 2e-5 * i, 7) for i in range(371))
-#: Default grid of the eq.-11 safety factor search.
-EQ11_SAFETY_GRID = tuple(round(0.70 + 0.01 * i, 3) for i in range(71))
+from . import components, make_env, task_spec
+from .train import load_sb3_policy
+
+#: A jump larger than this (distance units) counts as creep for the probing rule.
+ONSET_JUMP = 0.01
+#: Growth of the probing rule's swing while nothing creeps.
+PROBE_GROWTH = 1.15
 
 
-# ---------------------------------------------------------------------------------- envs
-def register() -> None:
-    """Make sure the env ids are registered (``import slider_env`` may not do it yet)."""
-    from slider_env.envs.registration import register_envs
-
-    register_envs()
+def banks_of(task: str, env_kwargs: dict | None = None) -> dict:
+    return components(task, env_kwargs).start.banks
 
 
-def check_task(task: str) -> str:
-    if task not in ALL_TASK_ENV_IDS:
-        raise ValueError(f"task must be one of {tuple(ALL_TASK_ENV_IDS)}, got {task!r}")
-    return task
+@dataclass(frozen=True)
+class SearchGrids:
+    """The grids of a kind of context and env task (module docstring)."""
+
+    n_train: int | None           # first train entries of best_fixed / tune_oracle (None: all)
+    n_rules: int | None           # ... of tune_rule
+    fixed: tuple
+    fixed_refine: float | None
+    per_state: tuple
+    per_state_relative: bool
+    per_state_refine: float | None
+    eq11: tuple
+    oracle: tuple
+    oracle_below: tuple
+    probe_first: tuple
+    probe_safety: tuple = (0.6, 0.8, 1.0, 1.2, 1.4, 1.7, 2.0)
+    theta_k: tuple = (0.98, 1.0, 1.02)
+    theta_safety: tuple = (0.6, 0.8, 0.9, 1.0, 1.1, 1.2, 1.4, 1.6, 1.8, 2.0)
+    tension_gain: tuple = (0.0, 0.5, 1.0)
+    tension_safety: tuple = tuple(round(0.80 + 0.04 * i, 3) for i in range(16))
 
 
-def env_task(task: str) -> str:
-    """The env's own task name ("unjam" | "position") of a task (v0 or randomised)."""
-    return check_task(task).removeprefix("random_")
+def _steps(lo: float, step: float, n: int, digits: int = 7) -> tuple:
+    return tuple(round(lo + step * i, digits) for i in range(n))
 
 
-def is_random_task(task: str) -> bool:
-    return check_task(task) in RANDOM_TASK_ENV_IDS
+_POINT_FIXED = _steps(0.0072, 2e-5, 371)                        # 0.0072-0.0146
+_ORACLE = {"unjam": _steps(1.10, 0.005, 121, 4), "position": _steps(1.04, 0.005, 153, 4)}
+_PROBE_FIRST = {"unjam": _steps(0.0060, 0.001, 9, 5), "position": _steps(0.0040, 0.00075, 9, 5)}
+GRIDS = {
+    ("point", t): SearchGrids(None, None, _POINT_FIXED, None, _POINT_FIXED, False, None,
+                              _steps(0.70, 0.01, 71, 3), _ORACLE[t], (), _PROBE_FIRST[t])
+    for t in ("unjam", "position")
+}
+GRIDS[("box", "unjam")] = SearchGrids(512, 256, _steps(0.0100, 1e-4, 101), 1e-5, _steps(1.10, 0.01, 61, 4), True,
+                                      0.0005, _steps(0.70, 0.02, 51, 3), _ORACLE["unjam"], (),
+                                      _PROBE_FIRST["unjam"])
+GRIDS[("box", "position")] = SearchGrids(512, 256, _steps(0.0040, 1.5e-4, 121), 1e-5, _steps(1.04, 0.01, 77, 4),
+                                         True, 0.0005, _steps(0.70, 0.02, 51, 3), _ORACLE["position"],
+                                         _steps(0.98, 0.005, 12, 4), _PROBE_FIRST["position"])
 
 
-def make_env(task: str, **env_kwargs):
-    """``gym.make`` of the task's env id (TimeLimit 200, the registration's wrappers)."""
-    import gymnasium as gym
-
-    register()
-    return gym.make(ALL_TASK_ENV_IDS[check_task(task)], **env_kwargs)
+def grids_of(task: str) -> SearchGrids:
+    s = task_spec(task)
+    return GRIDS[("box" if s.varies else "point", s.env_task)]
 
 
+# ---------------------------------------------------------------------------------- cache
 def cache_dir() -> Path:
     d = os.environ.get("SLIDER_CHAIN_AGENTS_CACHE")
     p = Path(d) if d else Path.home() / ".cache" / "slider-chain" / "agents"
@@ -100,93 +131,131 @@ def cache_dir() -> Path:
 
 
 def _key(*parts) -> str:
-    """Cache key of a search: its parts and the exact solver's version (a search's episodes,
-    hence its result, change with the solver's arithmetic)."""
-    from slider_env.physics.layout import EXACT_SOLVER_VERSION
-
+    """Hash of a result's inputs and the exact solver's version."""
     return hashlib.sha256(json.dumps(("solver", EXACT_SOLVER_VERSION) + tuple(parts), sort_keys=True,
-                                     default=str).encode()).hexdigest()[:16]
+                                     default=str).encode()).hexdigest()[:20]
+
+
+def agent_workers(workers=None) -> int:
+    """Processes of the searches: ``workers``, else ``$SLIDER_CHAIN_AGENT_WORKERS``, else 1."""
+    if workers is None:
+        text = os.environ.get("SLIDER_CHAIN_AGENT_WORKERS") or "1"
+        workers = int(text) if text.strip().isdigit() else text
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"workers (or $SLIDER_CHAIN_AGENT_WORKERS) must be an integer >= 1, got {workers!r}")
+    return workers
 
 
 # ---------------------------------------------------------------------------------- decoding
+def _unsoft(y: np.ndarray) -> np.ndarray:
+    return y / np.maximum(1.0 - np.abs(y), 1e-12)
+
+
 class ObservationDecoder:
-    """Decodes the physical quantities of an observation (rows of a batch) for one env config.
+    """The physical quantities of observations (rows of a batch [K, dim] -> [K] float64 arrays)
+    for one env configuration, from its observation builder's ``layout`` and context space."""
 
-    Built from the env's ``observer``, ``params`` and ``two_amp_max`` (``from_env`` accepts a
-    ``gym.make`` env, the native vector env or ``SB3VecEnv``; ``for_task`` builds them from env
-    kwargs without a chain). All methods take a 2-D float array [K, dim] and return [K] (or
-    [K, N - 1]) float64 arrays.
-    """
-
-    def __init__(self, observer, params, two_amp_max: float):
-        self.observer = observer
-        self.params = params
-        self.mode = observer.mode
-        self.dim = observer.dim
-        self.n = observer.n
+    def __init__(self, observer, space, params, two_amp_max: float):
+        self.observer, self.space, self.layout = observer, space, observer.layout
+        self.mode, self.dim, self.n = observer.mode, observer.dim, observer.n
         self.task = observer.task.name
         self.target_distance = float(observer.task.target_distance)
         self.delta = float(getattr(observer.task, "delta", 0.0))
         self.p_off, self.p_sgn = observer.p_off, observer.p_sgn
         self.a_max = float(observer.a_max)
-        self.i_theta = observer.i_theta
         self.bounds = np.asarray(observer.bounds, dtype=np.float64)
         self.two_amp_max = float(two_amp_max)
-        self.two_amp_critical = float(params.two_amp_critical)
-        self.eq11_slope = float(params.eq11_slope)
+        self.context_obs = bool(observer.context_obs)
+        #: the physical parameters when they are known (a one-point context), else None
+        self.params = None if space.varies else params
 
     @classmethod
     def from_env(cls, env) -> "ObservationDecoder":
+        """From a ``gym.make`` env, the native vector env, ``SB3VecEnv`` or its SB3 wrappers."""
         e = getattr(env, "unwrapped", env)
-        e = getattr(e, "venv", e)  # SB3VecEnv -> native vector env
-        while not hasattr(e, "observer") and hasattr(e, "venv"):  # SB3 VecEnvWrappers
+        while not hasattr(e, "observer") and hasattr(e, "venv"):
             e = e.venv
-        return cls(e.observer, e.params, e.two_amp_max)
+        return cls(e.observer, e.space, e.components.params, e.two_amp_max)
 
     @classmethod
     def for_task(cls, task: str, **env_kwargs) -> "ObservationDecoder":
-        from slider_env.envs.slider_chain import make_components
+        c = components(task, env_kwargs)
+        return cls(c.observer, c.space, c.params, c.action.two_amp_max)
 
-        c = make_components(task=check_task(task), **env_kwargs)
-        return cls(c.observer, c.params, c.two_amp_max)
-
-    # -- entries
     def theta(self, obs) -> np.ndarray:
-        return obs[:, self.i_theta].astype(np.float64) * self.a_max
-
-    def progress(self, obs) -> np.ndarray:
-        """p (unjam: x / D; position: (D - x) / D), inverting the softsign."""
-        y = obs[:, -1].astype(np.float64)
-        return y / np.maximum(1.0 - np.abs(y), 1e-12)
+        return obs[:, self.layout["theta"]].astype(np.float64) * self.a_max
 
     def displacement(self, obs) -> np.ndarray:
-        """x, the centre-of-mass displacement since reset."""
-        return (self.progress(obs) * self.target_distance - self.p_off) / self.p_sgn
+        """x, the centre-of-mass displacement since reset (from the progress entry)."""
+        p = _unsoft(obs[:, self.layout["progress"]].astype(np.float64))
+        return (p * self.target_distance - self.p_off) / self.p_sgn
 
     def distance_left(self, obs) -> np.ndarray:
         """D - x: to the target distance (unjam) or to the window's centre (position)."""
         return self.target_distance - self.displacement(obs)
 
+    def jump(self, obs) -> np.ndarray:
+        """The last centre-of-mass jump (full: its entry; partial: the newest of the history)."""
+        i = self.layout["jump"] if self.layout["jump"] is not None else self.layout["history"].stop - 1
+        return _unsoft(obs[:, i].astype(np.float64)) * self.target_distance
+
     def tensions(self, obs) -> np.ndarray:
         """The N - 1 spring tensions T_i (full view only)."""
-        if self.mode != "full":
+        if self.layout["tensions"] is None:
             raise ValueError("the spring tensions are only in the full observation (observation='full')")
-        return obs[:, : self.n - 1].astype(np.float64) * self.bounds
+        return obs[:, self.layout["tensions"]].astype(np.float64) * self.bounds
 
+    def context(self, obs) -> dict:
+        """The context decoded from the features (``context_obs=True``): tan_alpha, l0, mu_s, mu_d,
+        two_amp_critical, eq11_slope ([K] arrays; float32 features: ~1e-7 relative)."""
+        if not (self.context_obs and self.space.varies):
+            raise ValueError("the context features are only in the observation of a varying context with "
+                             "context_obs=True")
+        f = obs[:, self.layout["features"]].astype(np.float64)
+        R = self.space.ranges
 
-def _as_batch(obs) -> tuple[np.ndarray, bool]:
-    o = np.asarray(obs, dtype=np.float32)
-    if o.ndim == 1:
-        return o[None, :], True
-    if o.ndim != 2:
-        raise ValueError(f"obs must have shape (dim,) or (K, dim), got {o.shape}")
-    return o, False
+        def inv(col, r):
+            lo, hi = r
+            return np.full(f.shape[0], lo) if hi == lo else lo + 0.5 * (f[:, col] + 1.0) * (hi - lo)
+
+        t, l0, gap, md = inv(0, R["tan_alpha"]), inv(1, R["l0"]), inv(2, R["friction_gap"]), inv(3, R["mu_d"])
+        cos = 1.0 / np.sqrt(1.0 + t * t)
+        sin = t * cos
+        N = self.space.n_sliders
+        return {"tan_alpha": t, "l0": l0, "mu_s": md + gap, "mu_d": md,
+                "two_amp_critical": N / l0 * (md * cos - sin), "eq11_slope": l0 * N / 2.0 * t / md}
+
+    def require_physics(self, who: str) -> None:
+        if self.params is None and not self.context_obs:
+            raise ValueError(f"{who} reads 2A* and the eq.-11 slope: with a varying context it needs "
+                             "context_obs=True")
+
+    def physics(self, obs) -> tuple[np.ndarray, np.ndarray]:
+        """(2A* [K], eq.-11 slope [K]): the known point's, or decoded from the context features."""
+        if self.params is None:
+            c = self.context(obs)
+            return c["two_amp_critical"], c["eq11_slope"]
+        K = obs.shape[0]
+        return np.full(K, self.params.two_amp_critical), np.full(K, self.params.eq11_slope)
 
 
 # ---------------------------------------------------------------------------------- policies
+def _as_batch(obs) -> tuple[np.ndarray, bool]:
+    o = np.asarray(obs, dtype=np.float32)
+    if o.ndim not in (1, 2):
+        raise ValueError(f"obs must have shape (dim,) or (K, dim), got {o.shape}")
+    return (o[None, :], True) if o.ndim == 1 else (o, False)
+
+
+def _positive(name: str, v, lo: float = 0.0) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float, np.floating)) or not (math.isfinite(v) and v > lo):
+        raise ValueError(f"{name} must be a real number > {lo:g}, got {v!r}")
+    return float(v)
+
+
 class BaselinePolicy:
-    """Base class: subclasses implement ``two_amps(obs [K, dim], state, episode_start) ->
-    (2A [K], state)``; ``predict`` wraps it in the SB3 interface."""
+    """Base class: ``two_amps(obs [K, dim], state, episode_start) -> (2A [K], state)``, wrapped
+    by ``predict`` in the SB3 interface."""
 
     name = "baseline"
 
@@ -203,13 +272,8 @@ class BaselinePolicy:
         a = np.clip(2.0 * ta / self.two_amp_max - 1.0, -1.0, 1.0).astype(np.float32).reshape(-1, 1)
         return (a[0] if single else a), state
 
-    def describe(self) -> dict:
-        return {"name": self.name}
-
 
 class FixedAmplitude(BaselinePolicy):
-    """The same peak-to-peak amplitude 2A every half-cycle (the paper's protocol)."""
-
     name = "fixed"
 
     def __init__(self, two_amp: float, two_amp_max: float = 0.02):
@@ -222,159 +286,278 @@ class FixedAmplitude(BaselinePolicy):
     def two_amps(self, obs, state, episode_start):
         return np.full(obs.shape[0], self.two_amp), state
 
-    def describe(self):
-        return {"name": self.name, "two_amp": self.two_amp}
+
+class ContextOracle(BaselinePolicy):
+    name = "oracle"
+
+    def __init__(self, decoder: ObservationDecoder, c: float):
+        super().__init__(decoder.two_amp_max)
+        decoder.require_physics("ContextOracle")
+        self.decoder, self.c = decoder, _positive("c", c)
+
+    def two_amps(self, obs, state, episode_start):
+        return self.c * self.decoder.physics(obs)[0], state
 
 
 class Eq11Feedback(BaselinePolicy):
-    """Next swing from the distance left by eq. 11: s = 2A* + safety * d / slope.
-
-    d is decoded from the observation (``ObservationDecoder.distance_left``; unjam: to D,
-    position: to the window's centre), |theta| from its entry; the swing of the next half-cycle
-    is |theta| + A, so 2A = 2 (s - |theta|), clipped to [0, 2A_max]. ``safety`` scales the
-    distance (> 1 aims long, < 1 short); ``slope`` defaults to the params' eq-11 slope
-    l0 (N/2) tan(alpha)/mu_d (7500) and 2A* to ``params.two_amp_critical``.
-    """
-
     name = "eq11"
 
     def __init__(self, decoder: ObservationDecoder, safety: float = 1.0):
         super().__init__(decoder.two_amp_max)
-        self.decoder = decoder
-        self.safety = float(safety)
+        decoder.require_physics(type(self).__name__)
+        self.decoder, self.safety = decoder, float(safety)
 
     def swing(self, obs) -> np.ndarray:
-        d = np.maximum(self.decoder.distance_left(obs), 0.0)
-        return self.decoder.two_amp_critical + self.safety * d / self.decoder.eq11_slope
+        tac, slope = self.decoder.physics(obs)
+        return tac + self.safety * np.maximum(self.decoder.distance_left(obs), 0.0) / slope
 
     def two_amps(self, obs, state, episode_start):
-        s = self.swing(obs)
-        return 2.0 * (s - np.abs(self.decoder.theta(obs))), state
-
-    def describe(self):
-        return {"name": self.name, "safety": self.safety}
+        return 2.0 * (self.swing(obs) - np.abs(self.decoder.theta(obs))), state
 
 
 def dead_swing(decoder: ObservationDecoder, obs: np.ndarray) -> np.ndarray:
-    """Quasi-static estimate, from the spring tensions, of the swing after which the whole chain
-    slips in the next half-cycle (the "dead" swing before it creeps), for each row of ``obs``.
-
-    A half-cycle changes every tension by -l0 dtheta at fixed positions (only the end sliders
-    feel theta directly). Treating the slip quasi-statically with dynamic friction
-    m_d = mu_d cos(alpha) in the slipping parts: in a dilation the top part slides up and the
-    bottom part down; a top part 0..k-1 that slides has T_{k-1} = -k (m_d + s) (s = sin(alpha)),
-    so slider k (at rest, tension T_k - l0 D) yields when s + T_k - l0 D + k (m_d + s) < -m_s:
-    D_top(k) = (s + m_s + T_k + k (m_d + s)) / l0; a sliding bottom part j+1..N-1 has
-    T_j = (N-1-j) (s - m_d), so slider j yields (downwards) at
-    D_bot(j) = (m_s - s - (N-1-j) (s - m_d) + T_{j-1}) / l0. The fronts advance with the running
-    maxima of these thresholds and the chain slips as a whole once they meet:
-    dead = min_k max(cummax D_top(0..k), max D_bot(k+1..N-1)). A contraction mirrors it
-    (the top slides down, the bottom up): D_top(k) = (m_s - s - T_k + k (m_d - s)) / l0,
-    D_bot(j) = (s + m_s + (N-1-j) (s + m_d) - T_{j-1}) / l0. The direction is the observation's
-    phase (theta <= 0: dilation). This ignores inertia and the static/dynamic overshoot that
-    make the real staircase, so it is a correction to be scaled (``TensionHeuristic.gain``).
+    """Quasi-static estimate, from the tensions, of the swing after which the whole chain slips in
+    the next half-cycle (per row). A half-cycle shifts every tension by -l0 dtheta; with s =
+    sin(alpha), m_s, m_d = mu_s, mu_d cos(alpha), in a dilation slider k yields under a sliding top
+    part at D_top(k) = (s + m_s + T_k + k (m_d + s)) / l0 and slider j above a sliding bottom part
+    at D_bot(j) = (m_s - s - (N-1-j) (s - m_d) + T_{j-1}) / l0; the fronts advance with the
+    running maxima and meet at dead = min_k max(cummax D_top(0..k), max D_bot(k+1..N-1)). A
+    contraction mirrors it: D_top(k) = (m_s - s - T_k + k (m_d - s)) / l0, D_bot(j) = (s + m_s +
+    (N-1-j) (s + m_d) - T_{j-1}) / l0.
     """
     p = decoder.params
     T = decoder.tensions(obs)
     K, M = T.shape
     N = M + 1
     ms, md, s, l0 = p.static_threshold, p.dynamic_friction, p.sin_alpha, p.l0
-    k = np.arange(M, dtype=np.float64)          # top slider k = 0..N-2 (spring k)
-    below = (N - 1) - np.arange(1, N, dtype=np.float64)  # N-1-j for j = 1..N-1 (spring j-1)
+    k = np.arange(M, dtype=np.float64)
+    below = (N - 1) - np.arange(1, N, dtype=np.float64)
     dil = (decoder.theta(obs) <= 0.0)[:, None]
     top = np.where(dil, (s + ms + T + k * (md + s)) / l0, (ms - s - T + k * (md - s)) / l0)
     bot = np.where(dil, (ms - s - below * (s - md) + T) / l0, (s + ms + below * (s + md) - T) / l0)
     ct = np.maximum.accumulate(top, axis=1)
-    cb = np.maximum.accumulate(bot[:, ::-1], axis=1)[:, ::-1]  # cb[k] = max_{j >= k+1} D_bot(j)
+    cb = np.maximum.accumulate(bot[:, ::-1], axis=1)[:, ::-1]
     return np.min(np.maximum(ct, cb), axis=1)
 
 
 class TensionHeuristic(Eq11Feedback):
-    """Eq.-11 feedback whose dead swing is read from the spring tensions (full view only).
-
-    The eq.-11 rule assumes every state needs the same dead swing 2A* before it creeps. This
-    rule replaces it by 2A* + gain * (dead_swing(obs) - dead_ref), where ``dead_swing`` is the
-    quasi-static front-meeting estimate from the N - 1 tensions decoded from the observation
-    (``ObservationDecoder.tensions``) and the phase, and ``dead_ref`` its mean over the train
-    bank's start states (so gain = 0 is exactly ``Eq11Feedback``):
-
-        s = 2A* + gain (dead - dead_ref) + safety d / slope,   2A = 2 (s - |theta|).
-
-    ``gain`` and ``safety`` are tuned jointly on the train bank (``tune_tension``).
-    """
-
     name = "tension"
 
-    def __init__(self, decoder: ObservationDecoder, safety: float = 1.0, gain: float = 0.5,
+    def __init__(self, decoder: ObservationDecoder, safety: float = 1.0, gain: float = 1.0,
                  dead_ref: float | None = None):
+        if decoder.params is None or decoder.mode != "full":
+            raise ValueError("TensionHeuristic reads the spring tensions with known physical parameters: it needs "
+                             "a one-point context and observation='full'")
         super().__init__(decoder, safety)
-        if decoder.mode != "full":
-            raise ValueError("TensionHeuristic reads the spring tensions: it needs observation='full'")
         self.gain = float(gain)
         self.dead_ref = float(dead_ref) if dead_ref is not None else reference_dead_swing(decoder)
 
     def swing(self, obs):
-        base = super().swing(obs)
-        return base + self.gain * (dead_swing(self.decoder, obs) - self.dead_ref)
-
-    def describe(self):
-        return {"name": self.name, "safety": self.safety, "gain": self.gain, "dead_ref": self.dead_ref}
-
-
-_DEAD_REF: dict = {}
+        return super().swing(obs) + self.gain * (dead_swing(self.decoder, obs) - self.dead_ref)
 
 
 def reference_dead_swing(decoder: ObservationDecoder, bank: str = "train") -> float:
-    """Mean ``dead_swing`` over the start states of ``bank`` (cached per physical parameters)."""
-    key = (decoder.task, json.dumps(decoder.params.to_dict(), sort_keys=True, default=str), decoder.mode, bank)
-    if key not in _DEAD_REF:
-        from slider_env.envs.banks import get_banks
+    """Mean ``dead_swing`` over the start states of the env's ``bank``."""
+    b = get_banks(decoder.space)[bank]
+    th = np.asarray(b.theta, dtype=np.float64)
+    T = np.diff(np.asarray(b.u, dtype=np.float64), axis=1) - decoder.params.l0 * th[:, None]
+    obs = np.zeros((len(th), decoder.dim), dtype=np.float32)
+    obs[:, decoder.layout["tensions"]] = np.clip(T / decoder.bounds, -1.0, 1.0)
+    obs[:, decoder.layout["theta"]] = th / decoder.a_max
+    return float(np.mean(dead_swing(decoder, obs)))
 
-        b = get_banks(decoder.params)[bank]
-        th = np.asarray(b.theta, dtype=np.float64)
-        T = np.diff(np.asarray(b.u, dtype=np.float64), axis=1) - decoder.params.l0 * th[:, None]
-        obs = np.zeros((len(th), decoder.dim), dtype=np.float32)
-        obs[:, : decoder.n - 1] = np.clip(T / decoder.bounds, -1.0, 1.0)
-        obs[:, decoder.i_theta] = th / decoder.a_max
-        _DEAD_REF[key] = float(np.mean(dead_swing(decoder, obs)))
-    return _DEAD_REF[key]
 
-class PerStateBest(BaselinePolicy):
-    """The best fixed amplitude of each start state, found by search on that state: a bound.
+class ProbingRule(BaselinePolicy):
+    """SB3 ``state`` per row: (2A*_est or NaN, previous theta); see the module docstring."""
 
-    ``start_obs`` [M, dim] are the bank's reset observations (``bank_start_observations``) and
-    ``two_amps`` [M] the amplitude the search found best for each (``per_state_table``). At an
-    episode's start (``episode_start`` True, or ``state`` None) the row is matched *exactly* to
-    a start observation and its amplitude is kept in the returned SB3 ``state`` (one 2A per row)
-    for the rest of the episode; an unknown start raises ``ValueError``. It has seen every
-    amplitude's outcome on these very states, so it is no policy: it bounds what choosing one
-    amplitude per state can achieve (the headroom over the best fixed amplitude).
-    """
+    name = "probe"
 
-    name = "per-state"
-
-    def __init__(self, start_obs: np.ndarray, two_amps: np.ndarray, two_amp_max: float = 0.02):
-        super().__init__(two_amp_max)
-        self.start_obs = np.asarray(start_obs, dtype=np.float32)
-        self.table = np.asarray(two_amps, dtype=np.float64)
-        self._lookup = {row.tobytes(): i for i, row in enumerate(self.start_obs)}
+    def __init__(self, decoder: ObservationDecoder, first_swing: float | None = None, safety: float = 1.0,
+                 growth: float = PROBE_GROWTH, C: float = 53.0, start_k: float | None = None):
+        super().__init__(decoder.two_amp_max)
+        if (first_swing is None) == (start_k is None):
+            raise ValueError("give exactly one of first_swing (probe from it) and start_k (estimate from theta_0)")
+        self.decoder = decoder
+        self.first_swing = None if first_swing is None else _positive("first_swing", first_swing)
+        self.start_k = None if start_k is None else _positive("start_k", start_k)
+        self.safety, self.C = _positive("safety", safety), _positive("C", C)
+        self.growth = _positive("growth", growth, 1.0)
 
     def two_amps(self, obs, state, episode_start):
         K = obs.shape[0]
-        cur = np.full(K, np.nan) if state is None else np.array(state, dtype=np.float64).reshape(K)
-        starts = np.ones(K, dtype=bool) if episode_start is None else np.asarray(episode_start, bool).reshape(K)
+        st = np.full((K, 2), np.nan) if state is None else np.array(state, dtype=np.float64).reshape(K, 2)
+        starts = np.ones(K, dtype=bool) if state is None or episode_start is None else \
+            np.asarray(episode_start, bool).reshape(K)
+        st[starts] = np.nan
+        theta = self.decoder.theta(obs)
+        d = np.maximum(self.decoder.distance_left(obs), 0.0)
+        j = self.decoder.jump(obs)
+        swing = np.zeros(K)
         for k in range(K):
-            if starts[k] or not np.isfinite(cur[k]):
-                i = self._lookup.get(np.ascontiguousarray(obs[k]).tobytes())
-                if i is None:
-                    if starts[k] and np.isfinite(cur[k]) and episode_start is None:
-                        continue
-                    raise ValueError("PerStateBest: the observation is not a start state of its bank")
-                cur[k] = self.table[i]
-        return cur.copy(), cur
+            if starts[k]:
+                if self.start_k is None:
+                    swing[k] = self.first_swing
+                    continue
+                st[k, 0] = self.start_k * 2.0 * abs(theta[k])
+            else:
+                last = abs(theta[k] - st[k, 1])
+                if j[k] > ONSET_JUMP:
+                    st[k, 0] = last * self.C / (self.C + j[k])   # the estimate from this creep
+                elif np.isnan(st[k, 0]):
+                    swing[k] = last * self.growth               # still probing
+                    continue
+                else:
+                    st[k, 0] *= self.growth                     # no creep: the estimate was too low
+            swing[k] = st[k, 0] * (1.0 + self.safety * d[k] / self.C)
+        st[:, 1] = theta
+        return 2.0 * np.maximum(swing - np.abs(theta), 0.0), st
 
-    def describe(self):
-        return {"name": self.name, "n_states": int(self.table.size)}
+
+class StartThetaRule(ProbingRule):
+    name = "start-theta"
+
+    def __init__(self, decoder: ObservationDecoder, safety: float = 1.0, k: float = 1.0, C: float = 53.0,
+                 growth: float = PROBE_GROWTH):
+        super().__init__(decoder, None, safety, growth, C, start_k=k)
+
+
+class SimulatorPlanner(BaselinePolicy):
+    """Plans of one or two swings searched on a copy of the env it acts in (a ceiling).
+
+    ``bind(env)`` attaches it to a ``gym.make`` env, whose current observation ``predict`` then
+    requires. From the env's state (``get_state``/``set_state`` on a private copy): the cheapest
+    single finishing swing (unjam: x >= D; position: in the window), by a scan of ``SCAN``
+    amplitudes then ``BISECT`` bisections of the smallest swing that reaches the target (which
+    assumes the displacement grows with the amplitude), and for first swings ``FIRST`` x that swing
+    (0: a phase flip) the cheapest finishing second swing, refined between the best first swing's
+    neighbours. It plays the cheapest plan while the env does exactly what the simulation said,
+    else replans. Counters: ``n_sims`` (simulated half-cycles), ``n_plans``.
+    """
+
+    name = "planner"
+    SCAN = 12
+    BISECT = 12
+    FIRST = (0.0, 0.2, 0.4, 0.6, 0.7, 0.8, 0.85, 0.9, 0.95, 0.98)
+
+    def __init__(self, two_amp_max: float = 0.03):
+        super().__init__(two_amp_max)
+        self.env = self.sim = self._expect = None
+        self._plan: list = []
+        self.n_sims = self.n_plans = 0
+
+    def bind(self, env) -> "SimulatorPlanner":
+        u = env.unwrapped
+        self.env, self.sim = env, copy.deepcopy(u)
+        self.position = u.task.name == "position"
+        self.two_amp_max = float(u.two_amp_max)
+        self._plan, self._expect = [], None
+        return self
+
+    def _step(self, snap, two_amp: float):
+        """(state after, x, heat, terminated, success, obs) of one half-cycle of 2A from ``snap``."""
+        s = self.sim
+        s.set_state(snap)
+        obs, _, term, _, info = s.step(s.action_for_two_amp(float(two_amp)))
+        self.n_sims += 1
+        ok = bool(info["is_success"]) if self.position else bool(term)
+        return s.get_state(), float(info["displacement"]), float(info["heat"]), bool(term), ok, obs
+
+    def _finish(self, snap):
+        """(the smallest swing that reaches the target or None, the cheapest single finishing swing
+        (2A, heat, obs) or None)."""
+        t = self.sim.task
+        target = float(t.target_distance) - (float(t.delta) if self.position else 0.0)
+        prev, hit = 0.0, None
+        for a in np.linspace(0.0, self.two_amp_max, self.SCAN + 1)[1:]:
+            r = self._step(snap, a)
+            if r[1] >= target:
+                hit = (a, r)
+                break
+            prev = a
+        if hit is None:
+            return None, None
+        (hi, rhi), lo = hit, prev
+        for _ in range(self.BISECT):
+            mid = 0.5 * (lo + hi)
+            r = self._step(snap, mid)
+            if r[1] >= target:
+                hi, rhi = mid, r
+            else:
+                lo = mid
+        return hi, ((hi, rhi[2], rhi[5]) if rhi[4] else None)
+
+    def _two(self, snap, a1: float):
+        r1 = self._step(snap, a1)
+        if r1[3]:  # the first swing ended the episode: not a two-swing plan
+            return None
+        _, f = self._finish(r1[0])
+        return None if f is None else (r1[2] + f[1], [a1, f[0]], r1[5])
+
+    def plan(self, snap) -> tuple[float, list, np.ndarray | None]:
+        """(predicted heat, [2A ...], predicted observation after the first action)."""
+        self.n_plans += 1
+        reach, one = self._finish(snap)
+        best = None if one is None else (one[1], [one[0]], one[2])
+        scale = reach if reach is not None else self.two_amp_max
+        cands = [(f, self._two(snap, f * scale)) for f in self.FIRST]
+        ok = [(f, c) for f, c in cands if c is not None]
+        for _, c in ok:
+            if best is None or c[0] < best[0]:
+                best = c
+        if ok:  # refine the best first swing between its grid neighbours
+            fb = min(ok, key=lambda fc: fc[1][0])[0]
+            j = self.FIRST.index(fb)
+            lo = self.FIRST[j - 1] if j > 0 else fb
+            hi = self.FIRST[j + 1] if j + 1 < len(self.FIRST) else min(1.0, fb + 0.02)
+            for f in np.linspace(lo, hi, 6)[1:-1]:
+                c = self._two(snap, float(f) * scale)
+                if c is not None and c[0] < best[0]:
+                    best = c
+        if best is None:  # nothing finishes in two swings: the largest first swing that goes on
+            for f in reversed(self.FIRST):
+                r = self._step(snap, f * scale)
+                if not r[3]:
+                    return (float("inf"), [f * scale], r[5])
+            return (float("inf"), [self.two_amp_max], None)
+        return best
+
+    def two_amps(self, obs, state, episode_start):
+        if obs.shape[0] != 1:
+            raise ValueError("SimulatorPlanner acts in one bound env: obs must be a single observation")
+        if self.env is None:
+            raise ValueError("SimulatorPlanner is not bound to an env: call bind(env) first")
+        u = self.env.unwrapped
+        cur = u.observation()
+        if not np.array_equal(cur, obs[0]):
+            raise ValueError("SimulatorPlanner: the observation is not its bound env's current one")
+        start = episode_start is None or bool(np.asarray(episode_start).reshape(-1)[0])
+        if start or not self._plan or self._expect is None or not np.array_equal(self._expect, cur):
+            _, plan, self._expect = self.plan(u.get_state())
+            a, self._plan = plan[0], list(plan[1:])
+        else:  # the env did what the simulation said: the plan's next action
+            a = self._plan.pop(0)
+            self._expect = None
+        return np.array([a]), state
+
+
+RULES = {"eq11": Eq11Feedback, "tension": TensionHeuristic, "oracle": ContextOracle, "probe": ProbingRule,
+         "start-theta": StartThetaRule}
+
+
+def make_policy(spec: dict, env, task: str):
+    """The policy of a JSON-able spec {"policy": "fixed" | "eq11" | "tension" | "oracle" |
+    "probe" | "start-theta" | "planner" | "sb3", its arguments...} acting in ``env``."""
+    kind = spec["policy"]
+    kw = {k: v for k, v in spec.items() if k not in ("policy", "digest")}
+    if kind == "fixed":
+        return FixedAmplitude(two_amp_max=env.unwrapped.two_amp_max, **kw)
+    if kind == "planner":
+        return SimulatorPlanner().bind(env)
+    if kind == "sb3":
+        return load_sb3_policy(task=task, **kw)
+    if kind not in RULES:
+        raise ValueError(f"unknown policy {kind!r}")
+    return RULES[kind](ObservationDecoder.from_env(env), **kw)
 
 
 # ---------------------------------------------------------------------------------- rollouts
@@ -395,15 +578,15 @@ class Episode:
     heat_steps: list = field(default_factory=list)
 
 
-def is_success(task: str, terminated: bool, info: dict) -> bool:
+def is_success(env_task: str, terminated: bool, info: dict) -> bool:
     """unjam: terminated (x >= D); position: ``info["is_success"]`` (landed in the window)."""
-    return bool(info["is_success"]) if env_task(task) == "position" else bool(terminated)
+    return bool(info["is_success"]) if env_task == "position" else bool(terminated)
 
 
-def rollout(policy, env, task: str, bank: str, index: int, trace: bool = True) -> Episode:
-    """One episode from bank entry ``index`` (``env.reset(options={"bank", "index"})``),
-    deterministic actions, until termination or truncation."""
+def rollout(policy, env, bank: str, index: int, trace: bool = True) -> Episode:
+    """One episode from bank entry ``index``, deterministic actions, until it ends."""
     obs, info = env.reset(options={"bank": bank, "index": int(index)})
+    env_task = env.unwrapped.task.name
     state, start = None, np.ones(1, dtype=bool)
     work = diss = 0.0
     tas, xs, hs = [], [], []
@@ -421,7 +604,7 @@ def rollout(policy, env, task: str, bank: str, index: int, trace: bool = True) -
             hs.append(info["heat"])
         if terminated or truncated:
             break
-    return Episode(int(index), is_success(task, terminated, info), float(info["heat_total"]), steps,
+    return Episode(int(index), is_success(env_task, terminated, info), float(info["heat_total"]), steps,
                    float(work), float(diss), float(info["displacement"]), bool(truncated and not terminated),
                    tas, xs, hs)
 
@@ -430,35 +613,140 @@ def run_bank(policy, task: str, bank: str = "eval", indices: Sequence[int] | Non
              env_kwargs: dict | None = None, trace: bool = True, env=None) -> list[Episode]:
     """``rollout`` on every entry of ``indices`` (default: the whole bank, in order)."""
     own = env is None
-    if own:
-        env = make_env(task, **(env_kwargs or {}))
+    env = make_env(task, **(env_kwargs or {})) if own else env
     try:
         if indices is None:
             indices = range(len(env.unwrapped.banks[bank]))
-        return [rollout(policy, env, task, bank, i, trace) for i in indices]
+        return [rollout(policy, env, bank, i, trace) for i in indices]
     finally:
         if own:
             env.close()
 
 
-def bank_start_observations(task: str, bank: str = "eval", env_kwargs: dict | None = None) -> np.ndarray:
-    """The reset observation [M, dim] of every entry of a bank, in order."""
+def start_observations(task: str, bank: str, indices=None, env_kwargs: dict | None = None) -> np.ndarray:
+    """The reset observation [S, dim] of bank entries (default: all), in order."""
     env = make_env(task, **(env_kwargs or {}))
     try:
-        return np.stack([env.reset(options={"bank": bank, "index": i})[0]
-                         for i in range(len(env.unwrapped.banks[bank]))])
+        if indices is None:
+            indices = range(len(env.unwrapped.banks[bank]))
+        return np.stack([env.reset(options={"bank": bank, "index": int(i)})[0] for i in indices])
     finally:
         env.close()
 
 
-# ---------------------------------------------------------------------------------- searches
-def select_best(params: Sequence[float], success: np.ndarray, heat: np.ndarray,
-                success_tol: float = 0.0) -> int:
-    """Index of the best parameter: highest success rate (within ``success_tol``), then lowest
-    mean heat over all episodes, then the smaller parameter.
+# ---------------------------------------------------------------------------------- per-state results
+def _outcomes_job(env, bank, i, specs, policy) -> dict:
+    eps = [rollout(policy(s), env, bank, i, trace=False) for s in specs]
+    return {"success": [e.success for e in eps], "heat": [e.heat for e in eps], "steps": [e.steps for e in eps]}
 
-    ``success`` and ``heat`` are [S, G] (S episodes/states, G parameter values) or [G] (already
-    averaged)."""
+
+def _episode_job(env, bank, i, spec, policy) -> dict:
+    return asdict(rollout(policy(spec), env, bank, i))
+
+
+JOBS = {"outcomes": _outcomes_job, "episode": _episode_job}
+#: Most states per work item of each job (the results are per state: chunking changes nothing).
+CHUNK = {"outcomes": 2, "episode": 16}
+
+
+def _real(v, lo=-math.inf) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v >= lo
+
+
+def _count(v) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool) and v >= 1
+
+
+def _valid(job: str, rec, index: int, payload) -> bool:
+    """Whether a cached per-state result has its job's fields, lengths, types and finite values."""
+    if not isinstance(rec, dict):
+        return False
+    if job == "outcomes":
+        return (sorted(rec) == ["heat", "steps", "success"] and all(isinstance(rec[k], list) and len(rec[k]) ==
+                                                                    len(payload) for k in rec)
+                and all(isinstance(v, bool) for v in rec["success"]) and all(_real(v, 0.0) for v in rec["heat"])
+                and all(_count(v) for v in rec["steps"]))
+    traces = [rec.get(k) for k in ("two_amp", "x", "heat_steps")]
+    return (sorted(rec) == sorted(f.name for f in fields(Episode)) and rec["index"] == index and _count(rec["steps"])
+            and all(isinstance(t, list) and len(t) == rec["steps"] and all(map(_real, t)) for t in traces)
+            and isinstance(rec["success"], bool) and isinstance(rec["truncated"], bool) and _real(rec["heat"], 0.0)
+            and all(_real(rec[k]) for k in ("work", "dissipation", "displacement")))
+
+
+def _read(path: Path, job: str, index: int, payload):
+    try:
+        rec = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    return rec if _valid(job, rec, index, payload) else None
+
+
+def _state_chunk(item) -> list:
+    """Worker: a job on a chunk of requests (bank, index, payload, env kwargs, cache path), each
+    result written to its cache file; one env per env kwargs, one policy per (env, spec)."""
+    job, task, requests = item
+    envs, policies, out = {}, {}, []
+    try:
+        for bank, i, payload, env_kwargs, path in requests:
+            ek = json.dumps(env_kwargs, sort_keys=True)
+            if ek not in envs:
+                envs[ek] = make_env(task, **env_kwargs)
+            env = envs[ek]
+
+            def policy(spec):
+                k = (ek, json.dumps(spec, sort_keys=True))
+                if k not in policies:
+                    policies[k] = make_policy(spec, env, task)
+                return policies[k]
+
+            out.append(JOBS[job](env, bank, i, payload, policy))
+            try:
+                Path(f"{path}.{os.getpid()}.tmp").write_text(json.dumps(out[-1]))
+                os.replace(f"{path}.{os.getpid()}.tmp", path)
+            except OSError:
+                pass  # a read-only cache: the result is still returned
+        return out
+    finally:
+        for env in envs.values():
+            env.close()
+
+
+def state_results(job: str, task: str, requests: Sequence[tuple], workers=None, use_cache: bool = True,
+                  progress: bool = False, desc: str = "") -> list:
+    """The results of ``job`` for ``requests`` = (bank, index, payload, env kwargs) tuples, in
+    order: cached ones read, the others computed in parallel (module docstring)."""
+    spec, d = task_spec(task), cache_dir() / job
+    d.mkdir(exist_ok=True)
+    reqs, paths = [], []
+    for bank, i, payload, env_kwargs in requests:
+        b = banks_of(task, env_kwargs)[bank]
+        if not 0 <= int(i) < len(b):
+            raise ValueError(f"bank {bank!r} has entries 0..{len(b) - 1}, not {i!r}")
+        reqs.append((bank, int(i), payload, dict(env_kwargs or {})))
+        paths.append(d / f"{_key(job, spec.env_id, spec.kwargs, reqs[-1][3], bank, b.fingerprint([i]), payload)}.json")
+    out = [_read(p, job, r[1], r[2]) if use_cache else None for p, r in zip(paths, reqs)]
+    todo = [k for k, r in enumerate(out) if r is None]
+    if todo:
+        w = agent_workers(workers)
+        n = max(math.ceil(len(todo) / CHUNK[job]), min(len(todo), 4 * w))
+        parts = [p for p in np.array_split(np.array(todo), n) if len(p)]
+        items = [(job, task, [(*reqs[k], str(paths[k])) for k in p]) for p in parts]
+        try:
+            res = parallel_map(_state_chunk, items, workers=w, progress=progress, unit="chunk",
+                               desc=desc or f"{job}: {len(todo)} states ({task})")
+        except ParallelMapError as e:
+            err = e.errors[0]
+            raise ValueError(f"{desc or job}: {err.type}: {err.message}") from None
+        for p, r in zip(parts, res):
+            for k, v in zip(p, r):
+                out[k] = v
+    return out
+
+
+# ---------------------------------------------------------------------------------- searches
+def select_best(params: Sequence[float], success, heat, success_tol: float = 0.0) -> int:
+    """Index of the best parameter: highest success rate (within ``success_tol``), then lowest
+    mean heat, then the smaller parameter. ``success``, ``heat``: [S, G] or [G] (averaged)."""
     p = np.asarray(params, dtype=np.float64)
     s = np.asarray(success, dtype=np.float64)
     h = np.asarray(heat, dtype=np.float64)
@@ -466,26 +754,25 @@ def select_best(params: Sequence[float], success: np.ndarray, heat: np.ndarray,
     mh = h.mean(axis=0) if h.ndim == 2 else h
     if rate.shape != p.shape or mh.shape != p.shape:
         raise ValueError(f"shapes disagree: params {p.shape}, success {s.shape}, heat {h.shape}")
-    ok = rate >= rate.max() - success_tol - 1e-12
-    cand = np.flatnonzero(ok)
-    order = np.lexsort((p[cand], mh[cand]))  # by heat, then by parameter
-    return int(cand[order[0]])
+    cand = np.flatnonzero(rate >= rate.max() - success_tol - 1e-12)
+    return int(cand[np.lexsort((p[cand], mh[cand]))[0]])
 
 
 @dataclass
-class SearchResult:
-    """A 1-D search: the grid, per-value success rate and mean heat, and the selected value."""
+class Search:
+    """A search's result: the grid (amplitudes, multiples of 2A* or rule specs), the success rate
+    and mean heat of each value on the tuning states, and the selected value."""
 
     what: str
     task: str
     bank: str
+    n_states: int
     grid: list
     success_rate: list
     mean_heat: list
-    best: float
+    best: object
     best_success_rate: float
     best_mean_heat: float
-    n_states: int
     wall_s: float
     extra: dict = field(default_factory=dict)
 
@@ -493,168 +780,167 @@ class SearchResult:
         return asdict(self)
 
 
-def search_best_fixed(evaluate: Callable[[float], tuple], grid: Sequence[float],
-                      success_tol: float = 0.0) -> tuple[int, np.ndarray, np.ndarray]:
-    """Evaluate ``evaluate(2A) -> (success [S], heat [S])`` on every grid value and select with
-    ``select_best``. Returns (best index, success [S, G], heat [S, G])."""
-    cols = [evaluate(float(g)) for g in grid]
-    succ = np.stack([np.asarray(c[0], dtype=bool) for c in cols], axis=1)
-    heat = np.stack([np.asarray(c[1], dtype=np.float64) for c in cols], axis=1)
-    return select_best(grid, succ, heat, success_tol), succ, heat
+def bank_physics(task: str, bank: str, indices) -> tuple[list, np.ndarray, np.ndarray]:
+    """(indices, 2A* [S], eq.-11 slope [S]) of bank entries' contexts (None: all entries)."""
+    b = banks_of(task)[bank]
+    idx = list(range(len(b))) if indices is None else [int(i) for i in indices]
+    N = components(task).space.n_sliders
+    ps = [b.context_of(i).params(N) for i in idx]
+    return idx, np.array([p.two_amp_critical for p in ps]), np.array([p.eq11_slope for p in ps])
 
 
-def _fixed_episode(env, task, bank, index, action) -> tuple[bool, float, int]:
-    """A fixed-amplitude episode without the policy machinery (the search's inner loop)."""
-    env.reset(options={"bank": bank, "index": int(index)})
-    steps = 0
-    while True:
-        _, _, terminated, truncated, info = env.step(action)
-        steps += 1
-        if terminated or truncated:
-            return is_success(task, terminated, info), float(info["heat_total"]), steps
+def train_indices(task: str, n: int | None) -> list:
+    return list(range(len(banks_of(task)["train"]) if n is None else int(n)))
 
 
-def fixed_amplitude_table(task: str, bank: str, grid: Sequence[float] = DEFAULT_GRID,
-                          indices: Sequence[int] | None = None, env_kwargs: dict | None = None,
-                          use_cache: bool = True, progress: bool = False) -> dict:
-    """success [S, G], heat [S, G], steps [S, G] of every fixed amplitude of ``grid`` on every
-    bank entry of ``indices`` (default: all), cached as npz in ``cache_dir()``."""
-    check_task(task)
-    env_kwargs = dict(env_kwargs or {})
-    grid = [float(g) for g in grid]
-    env = make_env(task, **env_kwargs)
-    if indices is None:
-        indices = list(range(len(env.unwrapped.banks[bank])))
-    indices = [int(i) for i in indices]
-    path = cache_dir() / f"fixed_{task}_{bank}_{_key(task, bank, grid, indices, env_kwargs)}.npz"
-    if use_cache and path.exists():
-        env.close()
-        d = np.load(path)
-        return {k: d[k] for k in d.files}
-    t0 = time.perf_counter()
-    S, G = len(indices), len(grid)
-    succ = np.zeros((S, G), dtype=bool)
-    heat = np.zeros((S, G))
-    steps = np.zeros((S, G), dtype=np.int64)
-    it = range(G)
-    if progress:
-        from tqdm import tqdm
-
-        it = tqdm(it, desc=f"fixed 2A grid ({task}, {bank})")
-    u = env.unwrapped
-    for j in it:
-        a = u.action_for_two_amp(grid[j])
-        for k, i in enumerate(indices):
-            succ[k, j], heat[k, j], steps[k, j] = _fixed_episode(env, task, bank, i, a)
-    env.close()
-    out = {"grid": np.array(grid), "indices": np.array(indices), "success": succ, "heat": heat,
-           "steps": steps, "wall_s": np.array(time.perf_counter() - t0)}
-    if use_cache:
-        tmp = path.with_suffix(".tmp.npz")
-        np.savez_compressed(tmp, **out)
-        os.replace(tmp, path)
-    return out
+def amplitude_table(task: str, bank: str, indices: Sequence[int], amps, workers=None, use_cache: bool = True,
+                    progress: bool = False, label: str = "fixed-amplitude table") -> dict:
+    """success, heat, steps [S, G] of fixed-amplitude episodes: state ``indices[s]`` with
+    2A = ``amps[s, g]`` every half-cycle."""
+    idx = [int(i) for i in indices]
+    amps = np.asarray(amps, dtype=np.float64)
+    if amps.shape[0] != len(idx):
+        raise ValueError(f"amps must have one row per state ({len(idx)}), got shape {amps.shape}")
+    reqs = [(bank, i, [{"policy": "fixed", "two_amp": a} for a in row], {}) for i, row in zip(idx, amps.tolist())]
+    recs = state_results("outcomes", task, reqs, workers, use_cache, progress,
+                         f"{label}: {amps.shape[1]} amplitudes x {len(idx)} states ({task}, {bank})")
+    return {"indices": np.array(idx), "amps": amps, **{k: np.array([r[k] for r in recs]).reshape(amps.shape)
+                                                       for k in ("success", "heat", "steps")}}
 
 
-def best_fixed_amplitude(task: str, grid: Sequence[float] = DEFAULT_GRID, bank: str = "train",
-                         env_kwargs: dict | None = None, success_tol: float = 0.0,
-                         indices: Sequence[int] | None = None, use_cache: bool = True,
-                         progress: bool = False) -> SearchResult:
-    """The fixed amplitude with the highest success rate on ``bank`` and, among those, the lowest
-    mean heat (failures counted with the heat spent up to their episode's end)."""
-    t0 = time.perf_counter()
-    tab = fixed_amplitude_table(task, bank, grid, indices, env_kwargs, use_cache, progress)
-    j = select_best(tab["grid"], tab["success"], tab["heat"], success_tol)
-    rate = tab["success"].mean(axis=0)
-    mh = tab["heat"].mean(axis=0)
-    return SearchResult("best-fixed", task, bank, tab["grid"].tolist(), rate.tolist(), mh.tolist(),
-                        float(tab["grid"][j]), float(rate[j]), float(mh[j]), int(tab["success"].shape[0]),
-                        float(tab["wall_s"]) if "wall_s" in tab else time.perf_counter() - t0,
-                        {"success_tol": success_tol,
-                         "mean_steps": tab["steps"].mean(axis=0).tolist()})
+def _merge(tabs: list[dict], grid: np.ndarray) -> tuple:
+    """Tables side by side, columns sorted by ``grid`` (first of equal values kept)."""
+    succ = np.concatenate([t["success"] for t in tabs], axis=1)
+    heat = np.concatenate([t["heat"] for t in tabs], axis=1)
+    order = np.argsort(grid, kind="stable")
+    grid, succ, heat = grid[order], succ[:, order], heat[:, order]
+    grid, first = np.unique(grid, return_index=True)
+    return grid, succ[:, first], heat[:, first]
+
+
+def _search(what, task, idx, grid, succ, heat, j, t0, extra=None) -> Search:
+    return Search(what, task, "train", len(idx), list(grid), succ.mean(0).tolist(), heat.mean(0).tolist(), grid[j],
+                  float(succ[:, j].mean()), float(heat[:, j].mean()), time.perf_counter() - t0, extra or {})
+
+
+def best_fixed(task: str, success_tol: float = 0.0, workers=None, use_cache: bool = True,
+               progress: bool = False) -> Search:
+    """The best fixed 2A on the first ``n_train`` train entries (``grids_of(task).fixed``, refined
+    over +-1 step around the best by ``fixed_refine`` when set), by ``select_best`` with
+    ``success_tol``."""
+    g, t0 = grids_of(task), time.perf_counter()
+    idx = train_indices(task, g.n_train)
+    grid = np.array(g.fixed)
+    tab = amplitude_table(task, "train", idx, np.tile(grid, (len(idx), 1)), workers, use_cache, progress,
+                          "best-fixed search")
+    succ, heat = tab["success"], tab["heat"]
+    if g.fixed_refine:
+        j, step = select_best(grid, succ, heat, success_tol), grid[1] - grid[0]
+        fine = np.round(np.arange(grid[j] - step, grid[j] + step + 1e-12, g.fixed_refine), 7)
+        fine = fine[(fine > 0) & (fine <= grid[-1] + step)]
+        tab2 = amplitude_table(task, "train", idx, np.tile(fine, (len(idx), 1)), workers, use_cache, progress,
+                               "best-fixed refinement")
+        grid, succ, heat = _merge([tab, tab2], np.concatenate([grid, fine]))
+    j = select_best(grid, succ, heat, success_tol)
+    return _search("best-fixed", task, idx, grid.tolist(), succ, heat, j, t0, {"success_tol": success_tol})
+
+
+def tune_oracle(task: str, success_tol: float = 0.0, workers=None, use_cache: bool = True,
+                progress: bool = False) -> Search:
+    """c of ``ContextOracle`` (2A = c x 2A* of each context) on the first ``n_train`` train
+    entries: ``oracle`` grid, extended by ``oracle_below`` when the best c is its lowest."""
+    g, t0 = grids_of(task), time.perf_counter()
+    idx, tac, _ = bank_physics(task, "train", train_indices(task, g.n_train))
+    rel = np.array(g.oracle)
+    tab = amplitude_table(task, "train", idx, tac[:, None] * rel[None, :], workers, use_cache, progress,
+                          "oracle search")
+    succ, heat = tab["success"], tab["heat"]
+    j = select_best(rel, succ, heat, success_tol)
+    below = np.array([c for c in g.oracle_below if c < rel[0]])
+    if j == 0 and len(below):
+        low = amplitude_table(task, "train", idx, tac[:, None] * below[None, :], workers, use_cache, progress,
+                              "oracle search below")
+        rel = np.concatenate([below, rel])
+        succ, heat = np.concatenate([low["success"], succ], axis=1), np.concatenate([low["heat"], heat], axis=1)
+        j = select_best(rel, succ, heat, success_tol)
+    return _search("oracle", task, idx, rel.tolist(), succ, heat, j, t0, {"success_tol": success_tol})
 
 
 def per_state_choice(tab: dict) -> dict:
-    """For each state (row of a fixed-amplitude table) the best amplitude (``select_best`` on
-    that row alone) with its success and heat."""
-    grid = tab["grid"]
-    S = tab["success"].shape[0]
-    best = np.array([select_best(grid, tab["success"][k], tab["heat"][k]) for k in range(S)])
-    r = np.arange(S)
-    return {"indices": tab["indices"].tolist(), "two_amp": grid[best].tolist(),
-            "success": tab["success"][r, best].tolist(), "heat": tab["heat"][r, best].tolist(),
-            "steps": tab["steps"][r, best].tolist()}
+    """For each state (row of a table with "amps" [S, G] or "grid" [G]) its best amplitude
+    (``select_best`` on its row alone), with the success, heat and half-cycles there."""
+    succ, heat, steps = tab["success"], tab["heat"], tab["steps"]
+    amps = np.broadcast_to(np.asarray(tab["amps"] if "amps" in tab else tab["grid"], dtype=np.float64), succ.shape)
+    out = {"indices": [int(i) for i in tab["indices"]], "two_amp": [], "success": [], "heat": [], "steps": []}
+    for k in range(succ.shape[0]):
+        o = np.argsort(amps[k], kind="stable")
+        j = o[select_best(amps[k][o], succ[k][o], heat[k][o])]
+        out["two_amp"].append(float(amps[k, j]))
+        out["success"].append(bool(succ[k, j]))
+        out["heat"].append(float(heat[k, j]))
+        out["steps"].append(int(steps[k, j]))
+    return out
 
 
-def per_state_best(task: str, bank: str = "eval", grid: Sequence[float] = DEFAULT_GRID,
-                   env_kwargs: dict | None = None, use_cache: bool = True,
-                   progress: bool = False) -> PerStateBest:
-    """``PerStateBest`` for every entry of ``bank`` (the search is cached, see
-    ``fixed_amplitude_table``)."""
-    tab = fixed_amplitude_table(task, bank, grid, None, env_kwargs, use_cache, progress)
-    choice = per_state_choice(tab)
-    start = bank_start_observations(task, bank, env_kwargs)
-    dec = ObservationDecoder.for_task(task, **(env_kwargs or {}))
-    pol = PerStateBest(start[tab["indices"]], np.array(choice["two_amp"]), dec.two_amp_max)
-    pol.choice = choice
-    return pol
+def per_state_bound(task: str, bank: str, indices: Sequence[int], workers=None, use_cache: bool = True,
+                    progress: bool = False) -> dict:
+    """Each state's best fixed amplitude (``per_state_choice``) on ``per_state`` (x the state's
+    2A* when ``per_state_relative``), refined over +-1 step around each state's best by
+    ``per_state_refine`` when set."""
+    g = grids_of(task)
+    idx, tac, _ = bank_physics(task, bank, indices)
+    base = np.array(g.per_state)
+    amps = tac[:, None] * base[None, :] if g.per_state_relative else np.tile(base, (len(idx), 1))
+    tab = amplitude_table(task, bank, idx, amps, workers, use_cache, progress, "per-state bound")
+    if g.per_state_refine:
+        best = [select_best(base, tab["success"][k], tab["heat"][k]) for k in range(len(idx))]
+        step = base[1] - base[0]
+        offs = np.arange(-step, step + 1e-12, g.per_state_refine)
+        fine = amplitude_table(task, bank, idx, tac[:, None] * np.array([base[b] + offs for b in best]), workers,
+                               use_cache, progress, "per-state refinement")
+        tab = {k: np.concatenate([tab[k], fine[k]], axis=1) if k != "indices" else tab[k] for k in tab}
+    return per_state_choice(tab)
 
 
-def _tune(task: str, what: str, make_policy: Callable[[float], BaselinePolicy], values: Sequence[float],
-          bank: str, env_kwargs: dict | None, use_cache: bool, progress: bool,
-          extra_key=()) -> SearchResult:
-    env_kwargs = dict(env_kwargs or {})
-    values = [float(v) for v in values]
-    path = cache_dir() / f"tune_{what}_{task}_{bank}_{_key(task, what, bank, values, env_kwargs, extra_key)}.json"
-    if use_cache and path.exists():
-        return SearchResult(**json.loads(path.read_text()))
+def train_C(task: str, n: int | None = None) -> float:
+    """Mean of slope x 2A* over the first ``n`` (default ``n_train``) train entries' contexts."""
+    _, tac, slope = bank_physics(task, "train", train_indices(task, grids_of(task).n_train if n is None else n))
+    return float(np.mean(tac * slope))
+
+
+def rule_specs(task: str, rule: str) -> tuple[list, dict]:
+    """(the specs of a rule's tuning grid, the env kwargs it needs)."""
+    g, spec = grids_of(task), task_spec(task)
+    if rule == "oracle":
+        return [{"policy": "oracle", "c": c} for c in g.oracle], spec.context_kwargs
+    if rule == "eq11":
+        return [{"policy": "eq11", "safety": s} for s in g.eq11], spec.context_kwargs
+    if rule == "tension":
+        if spec.varies:
+            raise ValueError(f"the tension heuristic needs the known physical parameters: not for {task}")
+        ref = reference_dead_swing(ObservationDecoder.for_task(task))
+        return [{"policy": "tension", "gain": a, "safety": s, "dead_ref": ref}
+                for a in g.tension_gain for s in g.tension_safety], {}
+    C = train_C(task)
+    if rule == "probe":
+        return [{"policy": "probe", "first_swing": f, "safety": s, "growth": PROBE_GROWTH, "C": C}
+                for f in g.probe_first for s in g.probe_safety], {"observation": "partial"}
+    if rule == "start-theta":
+        return [{"policy": "start-theta", "safety": s, "k": k, "C": C}
+                for k in g.theta_k for s in g.theta_safety], {"observation": "partial"}
+    raise ValueError(f"no tuning grid for rule {rule!r}")
+
+
+def tune_rule(task: str, rule: str, success_tol: float = 0.0, workers=None, use_cache: bool = True,
+              progress: bool = False) -> Search:
+    """The spec of ``rule`` (``rule_specs``) selected on the first ``n_rules`` train entries
+    (ties: the earlier spec)."""
     t0 = time.perf_counter()
-    env = make_env(task, **env_kwargs)
-    n = len(env.unwrapped.banks[bank])
-
-    def evaluate(v):
-        eps = run_bank(make_policy(v), task, bank, range(n), trace=False, env=env)
-        return [e.success for e in eps], [e.heat for e in eps]
-
-    it = values
-    if progress:
-        from tqdm import tqdm
-
-        it = tqdm(values, desc=f"tune {what} ({task}, {bank})")
-    j, succ, heat = search_best_fixed(evaluate, it)
-    env.close()
-    rate, mh = succ.mean(axis=0), heat.mean(axis=0)
-    res = SearchResult(what, task, bank, values, rate.tolist(), mh.tolist(), values[j], float(rate[j]),
-                       float(mh[j]), n, time.perf_counter() - t0)
-    if use_cache:
-        path.write_text(json.dumps(res.to_dict()))
-    return res
-
-
-def tune_eq11(task: str, safeties: Sequence[float] = EQ11_SAFETY_GRID, bank: str = "train",
-              env_kwargs: dict | None = None, use_cache: bool = True, progress: bool = False) -> SearchResult:
-    """The safety factor of ``Eq11Feedback`` selected on ``bank`` by ``select_best``."""
-    dec = ObservationDecoder.for_task(task, **(env_kwargs or {}))
-    return _tune(task, "eq11", lambda v: Eq11Feedback(dec, v), safeties, bank, env_kwargs, use_cache,
-                 progress)
-
-
-#: Default grids of the tension heuristic's joint search.
-#: (3 x 16 = 48 pairs: each pair is a full pass over the 256 training states, ~10 s per pass.)
-TENSION_GAIN_GRID = (0.0, 0.5, 1.0)
-TENSION_SAFETY_GRID = tuple(round(0.80 + 0.04 * i, 3) for i in range(16))
-
-
-def tune_tension(task: str, gains: Sequence[float] = TENSION_GAIN_GRID,
-                 safeties: Sequence[float] = TENSION_SAFETY_GRID, bank: str = "train",
-                 env_kwargs: dict | None = None, use_cache: bool = True, progress: bool = False) -> SearchResult:
-    """(gain, safety) of ``TensionHeuristic`` selected on ``bank`` by ``select_best`` over the
-    product grid (the result's ``grid`` holds the pair index; ``extra`` the pairs)."""
-    dec = ObservationDecoder.for_task(task, **(env_kwargs or {}))
-    ref = reference_dead_swing(dec)
-    pairs = [(float(g), float(sf)) for g in gains for sf in safeties]
-    res = _tune(task, "tension", lambda v: TensionHeuristic(dec, pairs[int(v)][1], pairs[int(v)][0], ref),
-                range(len(pairs)), bank, env_kwargs, use_cache, progress, extra_key=(pairs, ref))
-    j = int(res.best)
-    res.extra = {"pairs": pairs, "gain": pairs[j][0], "safety": pairs[j][1], "dead_ref": ref}
-    return res
+    specs, env_kwargs = rule_specs(task, rule)
+    idx = train_indices(task, grids_of(task).n_rules)
+    recs = state_results("outcomes", task, [("train", i, specs, env_kwargs) for i in idx], workers, use_cache,
+                         progress, f"tune {rule}: {len(specs)} rule specs x {len(idx)} train states ({task})")
+    succ = np.array([r["success"] for r in recs])
+    heat = np.array([r["heat"] for r in recs])
+    j = select_best(range(len(specs)), succ, heat, success_tol)
+    return _search(rule, task, idx, specs, succ, heat, j, t0, {"env_kwargs": env_kwargs})

@@ -1,54 +1,45 @@
-"""The training grid of the randomised tasks (issue 12): algorithm x task x observation x seed,
-one command, resumable, on ``slider_env.sweep.parallel.parallel_map`` (local pool or Ray).
+"""The training grid of the randomised tasks: algorithm x task x observation x seed, one command,
+resumable, on ``slider_env.parallel.parallel_map`` (local pool or Ray).
 
     slider-chain train-grid --out runs/random --workers 2                  # the whole grid
     slider-chain train-grid --out runs/random --engine ray --address auto  # on a Ray cluster
     slider-chain train-grid --out runs/random --list                       # status of every run
 
-Decisions, and why:
-
-* **The grid** (``GRID``): on ``random_unjam`` all four algorithm/observation combinations the
-  issue asks for (PPO and SAC on the full observation; on the partial one PPO, with the env's
-  own jump history as its stacked history, and sb3-contrib's RecurrentPPO); on
-  ``random_position`` PPO and SAC on the full observation; beyond the issue's list, SAC on the
-  partial unjam observation (the algorithm that learns the full-observation map, on the partial
-  inputs; last, so the named agents come first). Seeds 1, 2, 3. Hyperparameters
-  ``agents/hyperparams/<algo>_<task>[_partial].yml`` (budgets and their reasons there).
-* **One run = one item = one core**: each run trains on a native vector env stepped on one
-  thread (``numba.set_num_threads(1)``, and ``NUMBA_NUM_THREADS=1`` is set for the workers) with
-  torch on one thread, so ``workers`` runs use ``workers`` cores; on this 2-core machine
-  ``--workers 2``. The issue's runs are ordered longest first (SAC before PPO) so that the
-  pool's tail is short; the extra SAC partial runs come after them.
-* **Resumable at any moment**: every run is ``agents.train.train`` with ``resume=True``
-  (checkpoints of model, optimiser, VecNormalize statistics, SAC's replay buffer and the
-  learning curve every ``CHECKPOINT_FREQ`` steps, swapped in atomically in ``<run>/resume``).
-  Stopping the command (Ctrl-C, a kill, a lost machine) loses at most the steps since each run's
-  last checkpoint; running the same command again skips the completed runs (``run.json`` with
-  ``"completed": true``) without starting a worker and continues the others. The pool's workers
-  die with the driver, so no orphan keeps training.
-* **Learning curves**: every ``EVAL_FREQ`` steps on entries 384-511 of the eval bank (128
-  episodes, fixed order, deterministic): monitoring only, never on the entries 0-383 on which
-  the results are reported (``agents.evaluate_random``), and the reported model is the final one.
-* **Models**: ``--models DIR`` copies each completed run's small files (model.zip,
-  vecnormalize.pkl, run.json, eval/*.npz) to ``DIR/<run name>/`` (the committed
-  ``agents/models/random_*``); the checkpoints, replay buffers and TensorBoard logs stay in
-  ``--out``.
-* **Cost**: ``grid.json`` in ``--out`` sums the wall time of every run over all its invocations
-  (``run.json``'s ``sessions``; one run holds one core, so that sum is the grid's core-hours when
-  nothing else shares the cores) and their CPU time (``process_time``: the core-hours actually
-  used, insensitive to other jobs slowing the runs down).
+* ``GRID`` x ``SEEDS``, longest runs first; ``--pairs`` adds ``PAIRS_GRID`` x ``PAIRS_SEEDS``
+  (trained on the first n train entries only: ``subset_bank_file``, the shipped eval and extrap
+  sets). Hyperparameters: ``agents/hyperparams/<algo>_<task>[_partial].yml``.
+* One run = one item = one core: numba and torch on one thread (``NUMBA_NUM_THREADS=1`` for the
+  pool's workers), so ``workers`` runs use ``workers`` cores.
+* Every run is ``train.train`` with ``resume=True`` (checkpoints every ``CHECKPOINT_FREQ`` steps):
+  a stopped command loses at most the steps since each run's last checkpoint; running it again
+  skips the completed runs without starting a worker and continues the others. The pool's
+  workers die with the driver.
+* Learning curves every ``EVAL_FREQ`` steps on eval entries 384-511 (``EVAL_START``, 128
+  episodes), never on the reported entries 0-383.
+* ``--models DIR`` copies each completed run's model.zip, vecnormalize.pkl, run.json and
+  eval/*.npz to ``DIR/<run name>/``.
+* ``<out>/grid.json``: every run's status, the sum of their wall times over all invocations (one
+  core each: core-hours when nothing else shares the cores) and of their CPU times.
 """
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import json
 import os
 import shutil
 import time
+from dataclasses import fields, replace
 from pathlib import Path
 
 import numpy as np
+
+from slider_env.checks import check_int, check_output_dir, check_seed
+from slider_env.envs import banks as B
+from slider_env.parallel import parallel_map
+
+from .config import OUT_ROOT, Args, is_complete, latest_checkpoint
 
 #: (task, algo, observation) of the grid.
 GRID = (
@@ -61,12 +52,8 @@ GRID = (
     ("random_unjam", "sac", "partial"),
 )
 SEEDS = (1, 2, 3)
-#: The pairs experiment (``--pairs``): (task, algo, observation, training pairs) trained on the first
-#: n entries of the shipped train bank only (a bank file with that subset and the same eval and
-#: extrap sets, ``subset_bank_file``), to measure whether the number of training pairs matters.
-#: SAC on the full observation: the configuration that learns the map (PPO on the 4096 pairs
-#: does not, so its 512-pair runs could not show a difference); 8x fewer pairs means each is
-#: replayed ~200 times instead of ~25 at the same 1e5 steps.
+#: The pairs experiment (``--pairs``): (task, algo, observation, training pairs), trained on the
+#: first n entries of the shipped train bank only (``subset_bank_file``).
 PAIRS_GRID = (("random_unjam", "sac", "full", 512),)
 PAIRS_SEEDS = (1, 2)
 EVAL_FREQ = 10_000
@@ -81,18 +68,16 @@ def run_name(task: str, algo: str, observation: str, seed: int) -> str:
 
 def subset_bank_file(n_train: int, path: str | Path) -> Path:
     """A context bank file with the first ``n_train`` entries of the shipped train set and the
-    shipped eval and extrap sets (same ranges, so the env accepts it as ``bank_file``)."""
-    from slider_env.envs import context_banks as CB
-
+    shipped eval and extrap sets (same space and start kind, so the env accepts it as ``bank_file``)."""
     path = Path(path)
-    banks, space, meta = CB.load_context_banks(CB.SHIPPED_PATH)
+    banks, space, meta = B.load_banks(B.CONTEXT_SHIPPED_PATH)
     if not 1 <= n_train <= len(banks["train"]):
         raise ValueError(f"n_train must be in 1..{len(banks['train'])}, got {n_train}")
     if not path.is_file():
         t = banks["train"]
-        sub = CB.ContextBank("train", *(np.asarray(getattr(t, k))[:n_train].copy() for k in CB._ARRAYS))
-        CB.save_context_banks(path, {"train": sub, "eval": banks["eval"], "extrap": banks["extrap"]}, space,
-                              meta["seed"])
+        sub = replace(t, **{f.name: np.asarray(getattr(t, f.name))[:n_train].copy() for f in fields(t) if f.name != "name"})
+        path.parent.mkdir(parents=True, exist_ok=True)
+        B.save_banks(path, {**banks, "train": sub}, space, meta["seed"], B.file_start(meta))
     return path
 
 
@@ -106,7 +91,7 @@ def _item(out, name, task, algo, obs, seed, timesteps, env_kwargs=None) -> dict:
 
 
 def grid_items(out: str, seeds=SEEDS, only=(), timesteps: int | None = None, grid=GRID, pairs: bool = False) -> list[dict]:
-    """The grid's runs as picklable dicts (``agents.train.Args`` fields), longest first; with
+    """The grid's runs as picklable dicts (``config.Args`` fields), longest first; with
     ``pairs`` the runs of ``PAIRS_GRID`` (seeds ``PAIRS_SEEDS``) after them."""
     items = []
     for task, algo, obs in grid:
@@ -141,7 +126,7 @@ def _environ(**values: str):
 
 def run_item(item: dict) -> dict:
     """Worker body (top-level, picklable): train (or resume, or skip) one run of the grid."""
-    from .train import Args, train  # one numba thread: the item's args carry numba_threads=1
+    from .train import train  # in the worker; one numba thread: the item's args carry numba_threads=1
 
     t0 = time.perf_counter()
     s = train(Args(**item["args"]))
@@ -153,8 +138,6 @@ def run_item(item: dict) -> dict:
 
 def status(items: list[dict]) -> list[dict]:
     """Per run: "completed" | "partial (<steps> steps)" | "not started", with its wall time so far."""
-    from .train import is_complete, latest_checkpoint
-
     rows = []
     for it in items:
         out = Path(it["args"]["out"])
@@ -192,10 +175,6 @@ def run_grid(out: str, seeds=SEEDS, only=(), engine: str = "local", workers: int
              progress: bool | None = None, log=print, pairs: bool = False) -> dict:
     """Run (or continue) every run of the grid not completed yet; returns the grid summary (also
     written to ``<out>/grid.json``)."""
-    from slider_env.sweep.parallel import parallel_map
-
-    from .train import is_complete
-
     items = grid_items(out, seeds, only, timesteps, pairs=pairs)
     if not items:
         raise ValueError(f"no run of the grid matches --only {list(only)}")
@@ -246,12 +225,10 @@ def run_grid(out: str, seeds=SEEDS, only=(), engine: str = "local", workers: int
 
 
 def register(sub) -> None:
-    import argparse
-
     p = sub.add_parser("train-grid", help="train (or continue) the whole grid of agents of the randomised tasks",
                        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
                        description=__doc__.splitlines()[0])
-    p.add_argument("--out", default="runs/random", help="directory of the runs (one subdirectory per run)")
+    p.add_argument("--out", default=f"{OUT_ROOT}/grid", help="directory of the runs (one subdirectory per run)")
     p.add_argument("--seeds", type=int, nargs="+", default=list(SEEDS), help="seeds")
     p.add_argument("--only", nargs="+", default=[], metavar="SUBSTRING",
                    help="only the runs whose name contains one of these (e.g. random_unjam_ppo_full)")
@@ -267,14 +244,25 @@ def register(sub) -> None:
 
 
 def _cmd(a) -> int:
+    for s in a.seeds:
+        check_seed("--seeds", s)
+    check_int("--workers", a.workers, 1, 4096)
+    if a.timesteps is not None:
+        check_int("--timesteps", a.timesteps, 1, 10**12)
+    items = grid_items(a.out, a.seeds, a.only, a.timesteps, pairs=a.pairs)
+    if not items:
+        raise ValueError(f"--only {a.only}: no run of the grid matches")
     if a.list:
-        rows = status(grid_items(a.out, a.seeds, a.only, a.timesteps, pairs=a.pairs))
+        rows = status(items)
         for r in rows:
             print(f"{r['name']:40s} {r['status']:12s} {r['steps']:>8} steps  {r['wall_s'] / 60:7.1f} min  "
                   f"{r['sessions']} session(s)")
         print(f"so far: {sum(r['wall_s'] for r in rows) / 3600:.2f} run-hours of wall time (one core each), "
               f"{sum(r['cpu_s'] for r in rows) / 3600:.2f} CPU core-hours")
         return 0
+    check_output_dir("--out", a.out)
+    if a.models:
+        check_output_dir("--models", a.models)
     s = run_grid(a.out, a.seeds, a.only, a.engine, a.workers, a.address, a.models, a.timesteps, pairs=a.pairs)
     print(f"grid: {s['n_completed']}/{s['n_runs']} runs completed, {s['core_hours']:.2f} run-hours of wall time "
           f"(one core each), {s['cpu_core_hours']:.2f} CPU core-hours in all; wrote {a.out}/grid.json")

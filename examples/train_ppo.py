@@ -9,8 +9,8 @@ agents/hyperparams/*.yml; see agents/README.md for the exact commands.
 
 import argparse
 
-from agents.evaluate import evaluate
-from agents.train import Args, train
+from slider_chain_agents.evaluate import evaluate
+from slider_chain_agents.train import Args, train
 
 parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
 parser.add_argument("--timesteps", type=int, default=4096, help="training half-cycles")

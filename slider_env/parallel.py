@@ -41,7 +41,7 @@ Progress: a tqdm bar over the items (rate and time left), shown by default when 
 terminal (``progress=True`` forces it, refreshing every 30 s when stderr is not a terminal, as
 in a log file; ``False`` hides it).
 
-    >>> from slider_env.sweep.parallel import parallel_map
+    >>> from slider_env.parallel import parallel_map
     >>> parallel_map(abs, [-3, 2, -1], workers=1)
     [3, 2, 1]
 """

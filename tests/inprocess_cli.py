@@ -9,9 +9,10 @@ from contextlib import redirect_stderr, redirect_stdout
 
 
 def run(argv) -> tuple[int, str, str]:
-    """(exit status, stdout, stderr) of ``slider_env.cli.main(argv)``; argparse's own errors
-    (SystemExit) give their exit status too."""
-    import slider_env.cli as c
+    """(exit status, stdout, stderr) of the ``slider-chain`` command (``slider_chain_agents.cli.main``:
+    the physics commands and the agents'); argparse's own errors (SystemExit) give their exit
+    status too."""
+    from slider_chain_agents import cli as c
 
     out, err = io.StringIO(), io.StringIO()
     with redirect_stdout(out), redirect_stderr(err), warnings.catch_warnings():

@@ -3,13 +3,21 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from agents import baselines as B
-
 pytest.importorskip("stable_baselines3")
+
+from slider_chain_agents import baselines as B  # noqa: E402
+from slider_chain_agents import make_env  # noqa: E402
+
+
+@pytest.fixture(autouse=True)
+def _own_cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("SLIDER_CHAIN_AGENTS_CACHE", str(tmp_path / "cache"))
+    monkeypatch.delenv("SLIDER_CHAIN_AGENT_WORKERS", raising=False)
 
 
 # ---------------------------------------------------------------------------------- search
@@ -23,12 +31,18 @@ def test_best_fixed_search_recovers_known_optimum():
         heat = np.where(succ, 1.0 + g, 50.0 + g)
         return succ, heat
 
-    j, succ, heat = B.search_best_fixed(evaluate, grid)
+    def search(evaluate):
+        cols = [evaluate(float(g)) for g in grid]
+        succ = np.stack([c[0] for c in cols], axis=1)
+        heat = np.stack([c[1] for c in cols], axis=1)
+        return B.select_best(grid, succ, heat), succ
+
+    j, succ = search(evaluate)
     assert grid[j] == pytest.approx(0.42)  # smallest g at which every state succeeds
     assert succ[:, j].all() and succ.shape == (4, 101)
 
     # all succeed, convex heat with its minimum at 0.63: the minimum is found
-    j, _, _ = B.search_best_fixed(lambda g: (np.ones(3, bool), (g - 0.63) ** 2 + np.arange(3)), grid)
+    j, _ = search(lambda g: (np.ones(3, bool), (g - 0.63) ** 2 + np.arange(3)))
     assert grid[j] == pytest.approx(0.63)
 
     # the success rate comes first: a cheaper parameter with a lower success rate loses
@@ -53,11 +67,11 @@ def test_per_state_choice_is_rowwise_best():
 def test_every_baseline_runs_on_the_eval_bank(task):
     dec = B.ObservationDecoder.for_task(task)
     idx = [0, 1, 2]
-    tab = B.fixed_amplitude_table(task, "eval", grid=[0.0105, 0.0125], indices=idx, use_cache=False)
-    start = B.bank_start_observations(task, "eval")
-    per_state = B.PerStateBest(start[idx], np.array(B.per_state_choice(tab)["two_amp"]), dec.two_amp_max)
-    policies = [B.FixedAmplitude(0.011), B.Eq11Feedback(dec, 1.0), B.TensionHeuristic(dec, 1.0, 0.5), per_state]
-    env = B.make_env(task)
+    tab = B.amplitude_table(task, "eval", idx, np.tile([0.0105, 0.0125], (3, 1)))
+    start = B.start_observations(task, "eval", idx)
+    policies = [B.FixedAmplitude(0.011), B.Eq11Feedback(dec, 1.0), B.TensionHeuristic(dec, 1.0, 0.5),
+                B.ContextOracle(dec, 1.4), B.ProbingRule(dec, 0.008, 1.0), B.StartThetaRule(dec, 1.0)]
+    env = make_env(task)
     for pol in policies:
         eps = B.run_bank(pol, task, "eval", idx, env=env)
         assert len(eps) == 3
@@ -68,14 +82,16 @@ def test_every_baseline_runs_on_the_eval_bank(task):
         assert a.shape == (1,) and a.dtype == np.float32 and -1 <= a[0] <= 1
         a, st = pol.predict(start[:3], episode_start=np.ones(3, bool))
         assert a.shape == (3, 1)
-    # the per-state bound reproduces the table's heat on its own states
-    eps = B.run_bank(per_state, task, "eval", idx, env=env)
-    assert [e.heat for e in eps] == pytest.approx(B.per_state_choice(tab)["heat"])
+    # the per-state bound replays its table on its own states (each state's best amplitude)
+    choice = B.per_state_choice(tab)
+    eps = B.state_results("episode", task, [("eval", i, {"policy": "fixed", "two_amp": a}, {})
+                                            for i, a in zip(idx, choice["two_amp"])])
+    assert [e["heat"] for e in eps] == choice["heat"]
     env.close()
 
 
 def test_decoder_reads_the_observation():
-    env = B.make_env("position")
+    env = make_env("position")
     obs, info = env.reset(options={"bank": "eval", "index": 0})
     dec = B.ObservationDecoder.from_env(env)
     o = obs[None]
@@ -84,18 +100,23 @@ def test_decoder_reads_the_observation():
     np.testing.assert_allclose(dec.tensions(o)[0], env.unwrapped.chain.tensions(), rtol=1e-5, atol=1e-5)
     obs, _, _, _, info = env.step(env.unwrapped.action_for_two_amp(0.011))
     assert dec.displacement(obs[None])[0] == pytest.approx(info["displacement"], rel=1e-5)
-    # eq. 11: the swing of the rule's first step is 2A* + d / 7500
+    assert dec.jump(obs[None])[0] == pytest.approx(info["jump"], rel=1e-5)
+    # eq. 11 with the known point: the swing of the rule's first step is 2A* + d / 7500
     rule = B.Eq11Feedback(dec, 1.0)
     s = rule.swing(o)[0]
-    assert s == pytest.approx(dec.two_amp_critical + 20.0 / 7500.0, rel=1e-5)
-    with pytest.raises(ValueError):
-        B.PerStateBest(np.zeros((1, dec.dim)), np.array([0.01])).predict(obs)
+    assert s == pytest.approx(dec.params.two_amp_critical + 20.0 / 7500.0, rel=1e-5)
+    tac, slope = dec.physics(o)
+    assert tac[0] == dec.params.two_amp_critical and slope[0] == pytest.approx(7500.0)
+    # the partial view has no tensions: the tension heuristic refuses it
+    with pytest.raises(ValueError, match="observation='full'"):
+        B.TensionHeuristic(B.ObservationDecoder.for_task("position", observation="partial"))
     env.close()
 
 
 # ---------------------------------------------------------------------------------- training
 def _tiny_train(tmp_path, algo, task, steps, overrides):
-    from agents.train import Args, train
+    from slider_chain_agents.config import Args
+    from slider_chain_agents.train import train
 
     out = tmp_path / f"{algo}_{task}"
     s = train(Args(algo=algo, task=task, total_timesteps=steps, num_envs=4, seed=3, out=str(out),
@@ -111,7 +132,8 @@ def _tiny_train(tmp_path, algo, task, steps, overrides):
 
 
 def test_ppo_and_sac_train_save_load_evaluate(tmp_path):
-    from agents.evaluate import evaluate, load_sb3_policy
+    from slider_chain_agents.evaluate import evaluate
+    from slider_chain_agents.train import load_sb3_policy
 
     ppo, _ = _tiny_train(tmp_path, "ppo", "unjam", 256, {"n_steps": 32, "batch_size": 64, "n_epochs": 2})
     sac, _ = _tiny_train(tmp_path, "sac", "position", 200,
@@ -119,7 +141,7 @@ def test_ppo_and_sac_train_save_load_evaluate(tmp_path):
                           "policy_kwargs": "dict(net_arch=[32, 32])"})
     pol = load_sb3_policy(str(ppo / "model.zip"))
     assert pol.vecnormalize is not None and not pol.vecnormalize.training
-    env = B.make_env("unjam")
+    env = make_env("unjam")
     obs, _ = env.reset(options={"bank": "eval", "index": 0})
     a, _ = pol.predict(obs)
     assert a.shape == (1,)
@@ -127,15 +149,15 @@ def test_ppo_and_sac_train_save_load_evaluate(tmp_path):
     assert not np.allclose(pol.vecnormalize.normalize_obs(obs), obs)
     res = evaluate("unjam", ["fixed:0.011", str(ppo / "model.zip"), str(ppo / "checkpoints" / "ppo_unjam_256_steps.zip")],
                    out=str(tmp_path / "res"), n_states=4, reference="fixed:0.011", progress=False, n_boot=200)
-    assert res["n_states"] == 4 and len(res["rows"]) == 3
+    assert res["sets"] == {"eval": 4} and len(res["rows"]) == 3
     assert (tmp_path / "res" / "unjam_table.md").is_file() and (tmp_path / "res" / "unjam_traces.png").is_file()
     res = evaluate("position", [str(sac / "model.zip")], out=None, n_states=2, reference=None, n_boot=200)
-    s = res["rows"][0]["summary"]
+    s = res["rows"][0]["summary"]["eval"]
     assert 0.0 <= s["success_rate"] <= 1.0 and s["half_cycles"] >= 1
 
 
 def test_cli_evaluate_and_errors(tmp_path, capsys):
-    from slider_env.cli import main
+    from slider_chain_agents.cli import main
 
     rc = main(["evaluate", "--task", "position", "--policy", "fixed:0.0125", "--policy", "eq11:0.95",
                "--n-states", "2", "--out", str(tmp_path), "--no-plots", "--quiet", "--n-boot", "200",
@@ -147,3 +169,129 @@ def test_cli_evaluate_and_errors(tmp_path, capsys):
     assert "unknown policy" in capsys.readouterr().err
     assert main(["train", "--algo", "ppo", "--task", "unjam", "--hyperparams", str(tmp_path / "none.yml"),
                  "--out", str(tmp_path / "x")]) == 2
+
+
+# ---------------------------------------------------------------------------------- run directories
+RUN = ["--timesteps", "64", "--num-envs", "4", "--seed", "1", "--eval-freq", "0", "--checkpoint-freq", "32",
+       "--no-progress-bar"]
+TINY = ["--algo", "ppo", *RUN, "--set", "n_steps=16", "--set", "batch_size=32", "--set", "n_epochs=1"]
+
+
+def _cli(argv, capsys):
+    from slider_chain_agents.cli import main
+
+    rc = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+def test_a_run_directory_refuses_another_run_unless_forced(tmp_path, capsys):
+    """A directory records its run (algo, task, env kwargs, hyperparameters): resuming it with
+    another --task or --algo, or training into it again without --resume, is a one-line error
+    that changes nothing; --force replaces the old run, its resume/ included."""
+    out = tmp_path / "run"
+    rc, _, err = _cli(["train", "--task", "unjam", *TINY, "--out", out, "--resume"], capsys)
+    assert rc == 0, err
+    before = {p.name: p.stat().st_mtime_ns for p in out.iterdir()}
+    assert json.loads((out / "config.json").read_text())["task"] == "unjam" and (out / "resume").is_dir()
+    for argv, words in ((["--task", "position", *TINY, "--resume"], ["another run", "task"]),
+                        (["--task", "unjam", "--algo", "sac", *RUN, "--resume"], ["another run", "algo"]),
+                        (["--task", "unjam", *TINY], ["this run already", "--resume"])):
+        rc, _, err = _cli(["train", *argv, "--out", out], capsys)
+        assert rc == 2 and "Traceback" not in err and all(w in err for w in words), err
+        assert {p.name: p.stat().st_mtime_ns for p in out.iterdir()} == before
+    rc, _, err = _cli(["train", "--task", "position", *TINY, "--out", out, "--force"], capsys)
+    assert rc == 0, err
+    assert not (out / "resume").exists() and json.loads((out / "run.json").read_text())["args"]["task"] == "position"
+    assert json.loads((out / "config.json").read_text())["task"] == "position"
+
+
+@pytest.mark.parametrize("content, extra, words", [
+    ("SliderChain-v0: [\n", [], ["not valid YAML"]),
+    ("SliderChain-v0: 5\n", [], ["must be a mapping"]),
+    (None, ["--set", "n_steps=0"], ["--set n_steps", "integer >= 1"]),
+    (None, ["--set", "batch_size=1"], ["refused by PPO", "batch_size"]),
+    (None, ["--hyperparams", "/nonexistent.yml"], ["no hyperparameter file"]),
+])
+def test_train_refuses_bad_hyperparameters_up_front(tmp_path, capsys, content, extra, words):
+    """Malformed or wrongly shaped YAML and values the algorithm refuses: a one-line error and no
+    directory left behind (the output check's directories are removed again)."""
+    argv = ["train", "--algo", "ppo", "--task", "unjam", "--timesteps", "64", "--out", tmp_path / "runs" / "x",
+            "--no-progress-bar", *extra]
+    if content is not None:
+        (tmp_path / "hp.yml").write_text(content)
+        argv += ["--hyperparams", tmp_path / "hp.yml"]
+    rc, _, err = _cli(argv, capsys)
+    assert rc == 2 and "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+    assert all(w in err for w in words), err
+    assert not (tmp_path / "runs").exists()
+
+
+def test_grid_and_curves_check_their_arguments_up_front(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    for argv, word in ((["train-grid", "--out", "/proc/g"], "--out"),
+                       (["train-grid", "--out", tmp_path / "g", "--seeds", "-1"], "--seeds"),
+                       (["train-grid", "--out", tmp_path / "g", "--timesteps", "0"], "--timesteps"),
+                       (["train-grid", "--out", tmp_path / "g", "--workers", "0"], "--workers"),
+                       (["evaluate", "--curves", "nomatch*", "--out", tmp_path / "res"], "--curves"),
+                       (["evaluate", "--curves", "nomatch*"], "--curves")):
+        rc, _, err = _cli(argv, capsys)
+        assert rc == 2 and word in err and "Traceback" not in err, (argv, err)
+    assert list(tmp_path.iterdir()) == []  # no directory, no grid.json
+
+
+# ---------------------------------------------------------------------------------- caches
+def test_episode_cache_is_per_state_validated_and_independent_of_workers(tmp_path):
+    """Each state's episode is one cache file named by what it depends on (not by the chunking or
+    the number of workers); a damaged file (empty list, wrong length, NaN) is computed again."""
+    from slider_chain_agents.evaluate import evaluate
+
+    cache = tmp_path / "cache" / "episode"
+    res = evaluate("unjam", ["fixed:0.0108", "eq11:1.1"], n_states=4, n_boot=100, plots=False)
+    files = sorted(cache.glob("*.json"))
+    assert len(files) == 8
+    stamps = {f: f.stat().st_mtime_ns for f in files}
+    again = evaluate("unjam", ["fixed:0.0108", "eq11:1.1"], n_states=4, n_boot=100, plots=False, workers=2)
+    assert [r["episodes"] for r in again["rows"]] == [r["episodes"] for r in res["rows"]]
+    assert {f: f.stat().st_mtime_ns for f in sorted(cache.glob("*.json"))} == stamps  # nothing recomputed
+    bad = {files[0]: "[]", files[1]: json.dumps({**json.loads(files[1].read_text()), "two_amp": []}),
+           files[2]: json.dumps({**json.loads(files[2].read_text()), "heat": float("nan")})}
+    for f, text in bad.items():
+        f.write_text(text)
+    third = evaluate("unjam", ["fixed:0.0108", "eq11:1.1"], n_states=4, n_boot=100, plots=False)
+    assert [r["episodes"] for r in third["rows"]] == [r["episodes"] for r in res["rows"]]
+    assert third["rows"][0]["summary"]["eval"]["n_states"] == 4
+    for f in bad:
+        assert json.loads(f.read_text()) != [] and "NaN" not in f.read_text()
+
+
+def test_readme_evaluate_command_writes_outside_the_checkout_with_a_reference(tmp_path, capsys, monkeypatch):
+    """``slider-chain evaluate --task unjam --policy fixed:0.011 --policy eq11`` on a cold cache:
+    the eq.-11 tuning with progress records runs (no tqdm object reaches the selection), the
+    table goes to ./slider-chain-out, the Δ column compares with the first row (there is no
+    best-fixed row) and says so, and the committed results are not touched."""
+    from dataclasses import replace
+
+    monkeypatch.chdir(tmp_path)
+    key = ("point", "unjam")
+    monkeypatch.setitem(B.GRIDS, key, replace(B.GRIDS[key], n_rules=4, eq11=(0.9, 1.0, 1.2)))
+    results = Path(__file__).resolve().parent.parent / "agents" / "results"
+    stamps = {f: f.stat().st_mtime_ns for f in results.iterdir()}
+    rc, out, err = _cli(["evaluate", "--task", "unjam", "--policy", "fixed:0.011", "--policy", "eq11",
+                         "--n-states", "3", "--n-boot", "200", "--no-plots"], capsys)
+    assert rc == 0, err
+    assert "tune eq11" in err and "evaluate 2 policies" in err  # the progress records say what runs
+    table = (tmp_path / "slider-chain-out" / "unjam_table.md").read_text()
+    eq11_row = next(line for line in table.splitlines() if line.startswith("| eq. 11"))
+    assert " % [" in eq11_row.split(" | ")[4] and "fixed 2A = 0.011 (the first row, by default)" in table
+    assert {f: f.stat().st_mtime_ns for f in results.iterdir()} == stamps
+
+
+def test_tasks_are_one_line_each():
+    from slider_chain_agents import TASKS, task_spec
+
+    for name, env_id in TASKS.items():
+        s = task_spec(name)
+        assert s.env_id == env_id and s.env_task in ("unjam", "position")
+        assert s.varies == name.startswith("random_")
+    assert task_spec("random_unjam_v1").kwargs["start"] == "settled"

@@ -264,7 +264,7 @@ def test_out_without_suffix_names_the_file_it_wrote(tmp_path):
 
 
 def test_train_timesteps_zero_no_longer_means_the_default():
-    from agents.train import Args, train
+    from slider_chain_agents.train import Args, train
 
     with pytest.raises(ValueError, match="num_envs and total_timesteps must be >= 1"):
         train(Args(total_timesteps=0, out="/tmp/never-used"))
@@ -273,7 +273,7 @@ def test_train_timesteps_zero_no_longer_means_the_default():
 
 
 def test_evaluate_checks_every_policy_before_running_any():
-    from agents.evaluate import evaluate
+    from slider_chain_agents.evaluate import evaluate
 
     t0 = time.perf_counter()
     with pytest.raises(ValueError, match="'eq11:-1'"):

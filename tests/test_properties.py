@@ -294,8 +294,8 @@ def test_cli_train_numeric_flags(vb, tmp_path_factory):
     """Parsing and checking only (a valid set would start a training run)."""
     import argparse
 
-    from agents.cli import check_train_args
-    from agents.train import add_arguments
+    from slider_chain_agents.cli import check_train_args
+    from slider_chain_agents.config import add_arguments
 
     values, bad = vb
     p = argparse.ArgumentParser(exit_on_error=False)

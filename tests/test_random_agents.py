@@ -1,6 +1,6 @@
-"""Agents of the randomised chains (issue 12): decoding, every baseline's ``predict``, the
-searches, the probing rule, the per-state bound and the planner on a few states, resumable
-training of each algorithm (stop and resume, and a real SIGKILL), the grid and the evaluation CLI."""
+"""Agents of the randomised chains: decoding, every baseline's ``predict``, the searches, the
+probing rule, the per-state bound and the planner on a few states, resumable training of each
+algorithm (stop and resume, and a real SIGKILL), the grid and the evaluation CLI."""
 
 from __future__ import annotations
 
@@ -10,16 +10,19 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from agents import baselines as B
-from agents import random_baselines as R
-
 pytest.importorskip("stable_baselines3")
 pytest.importorskip("sb3_contrib")
+
+from slider_chain_agents import baselines as B  # noqa: E402
+from slider_chain_agents import make_env  # noqa: E402
+
+RANDOM_TASKS = ("random_unjam", "random_position")
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -31,10 +34,10 @@ def _own_cache(tmp_path, monkeypatch):
 
 
 # ---------------------------------------------------------------------------------- decoding
-@pytest.mark.parametrize("task", R.RANDOM_TASKS)
+@pytest.mark.parametrize("task", RANDOM_TASKS)
 def test_decoder_reads_context_jump_and_progress(task):
-    env = B.make_env(task, context_obs=True)
-    dec = R.ContextObservationDecoder.from_env(env)
+    env = make_env(task, context_obs=True)
+    dec = B.ObservationDecoder.from_env(env)
     obs, info = env.reset(options={"bank": "extrap", "index": 3})
     ctx = dec.context(obs[None])
     for k in ("tan_alpha", "l0", "mu_s", "mu_d", "two_amp_critical"):
@@ -46,14 +49,18 @@ def test_decoder_reads_context_jump_and_progress(task):
     assert dec.displacement(obs[None])[0] == pytest.approx(info["displacement"], rel=1e-5, abs=1e-6)
     assert dec.theta(obs[None])[0] == pytest.approx(info["theta"], rel=1e-6)
     # hidden context: no features, and the rules that need them refuse the decoder
-    hid = R.decoder_for(task)
+    hid = B.ObservationDecoder.for_task(task)
+    assert hid.params is None  # the context varies: no known parameters
     with pytest.raises(ValueError, match="context_obs=True"):
         hid.context(np.zeros((1, hid.dim), np.float32))
-    with pytest.raises(ValueError, match="context_obs=True"):
-        R.ContextOracle(hid, 1.4)
+    for rule in (B.ContextOracle, B.Eq11Feedback):
+        with pytest.raises(ValueError, match="context_obs=True"):
+            rule(hid, 1.4)
+    with pytest.raises(ValueError, match="one-point context"):
+        B.TensionHeuristic(B.ObservationDecoder.for_task(task, context_obs=True))
     # partial view: the jump is the newest entry of the history
-    envp = B.make_env(task, observation="partial")
-    decp = R.ContextObservationDecoder.from_env(envp)
+    envp = make_env(task, observation="partial")
+    decp = B.ObservationDecoder.from_env(envp)
     envp.reset(options={"bank": "eval", "index": 0})
     o, _, _, _, inf = envp.step(envp.unwrapped.action_for_two_amp(0.012))
     assert decp.jump(o[None])[0] == pytest.approx(inf["jump"], rel=1e-5, abs=1e-6)
@@ -77,16 +84,16 @@ def test_sb3_adapter_accepts_context_options():
 
 
 # ---------------------------------------------------------------------------------- baselines
-@pytest.mark.parametrize("task", R.RANDOM_TASKS)
+@pytest.mark.parametrize("task", RANDOM_TASKS)
 def test_every_baseline_predicts_and_runs(task):
-    envc = B.make_env(task, context_obs=True)
-    envp = B.make_env(task, observation="partial")
-    decc, decp = R.ContextObservationDecoder.from_env(envc), R.ContextObservationDecoder.from_env(envp)
-    C = R.train_C(task, 16)
-    assert 51.7 < C < 54.7  # slope x 2A* over the training box (module docstring)
-    pols = [(B.FixedAmplitude(0.013, 0.03), B.make_env(task)), (R.ContextOracle(decc, 1.4), envc),
-            (R.Eq11True(decc, 0.9), envc), (R.ProbingRule(decp, 0.007, 0.9, C=C), envp),
-            (R.StartThetaRule(decp, 0.9, 1.0, C), envp)]
+    envc = make_env(task, context_obs=True)
+    envp = make_env(task, observation="partial")
+    decc, decp = B.ObservationDecoder.from_env(envc), B.ObservationDecoder.from_env(envp)
+    C = B.train_C(task, 16)
+    assert 51.7 < C < 54.7  # slope x 2A* over the training box
+    pols = [(B.FixedAmplitude(0.013, 0.03), make_env(task)), (B.ContextOracle(decc, 1.4), envc),
+            (B.Eq11Feedback(decc, 0.9), envc), (B.ProbingRule(decp, 0.007, 0.9, C=C), envp),
+            (B.StartThetaRule(decp, 0.9, 1.0, C), envp)]
     for pol, env in pols:
         eps = B.run_bank(pol, task, "eval", [0, 1], env=env)
         assert all(e.steps >= 1 and e.heat > 0 and len(e.two_amp) == e.steps for e in eps)
@@ -98,24 +105,24 @@ def test_every_baseline_predicts_and_runs(task):
     # the oracle's amplitude is c x 2A* of the true context; eq. 11's first swing its formula
     obs, info = envc.reset(options={"bank": "eval", "index": 5})
     c = info["context"]
-    a, _ = R.ContextOracle(decc, 1.37).predict(obs)
+    a, _ = B.ContextOracle(decc, 1.37).predict(obs)
     assert (a[0] + 1) / 2 * 0.03 == pytest.approx(1.37 * c["two_amp_critical"], rel=1e-5)
-    s = R.Eq11True(decc, 0.9).swing(obs[None])[0]
+    s = B.Eq11Feedback(decc, 0.9).swing(obs[None])[0]
     d = envc.unwrapped.task.target_distance
     assert s == pytest.approx(c["two_amp_critical"] + 0.9 * d / envc.unwrapped.params.eq11_slope, rel=1e-5)
     for bad in (dict(first_swing=None, start_k=None), dict(first_swing=0.01, start_k=1.0), dict(first_swing=-1.0)):
         with pytest.raises(ValueError):
-            R.ProbingRule(decp, **bad)
+            B.ProbingRule(decp, **bad)
     for e in (envc, envp):
         e.close()
 
 
 def test_probing_rule_probes_then_inverts_eq11():
     task = "random_unjam"
-    env = B.make_env(task, observation="partial")
-    dec = R.ContextObservationDecoder.from_env(env)
+    env = make_env(task, observation="partial")
+    dec = B.ObservationDecoder.from_env(env)
     C = 53.8
-    rule = R.ProbingRule(dec, first_swing=0.002, safety=1.0, growth=1.15, C=C)  # far below every 2A*
+    rule = B.ProbingRule(dec, first_swing=0.002, safety=1.0, growth=1.15, C=C)  # far below every 2A*
     obs, info = env.reset(options={"bank": "eval", "index": 0})
     state, start = None, np.ones(1, bool)
     swings, jumps = [], []
@@ -132,7 +139,7 @@ def test_probing_rule_probes_then_inverts_eq11():
     assert term  # it unjams
     # the first swing cannot be smaller than |theta_0| (2A = 0 takes theta to 0)
     assert swings[0] == pytest.approx(max(0.002, abs(info["theta"])), rel=1e-5)
-    k = next(i for i, j in enumerate(jumps) if j > R.ONSET_JUMP)  # first creep
+    k = next(i for i, j in enumerate(jumps) if j > B.ONSET_JUMP)  # first creep
     for i in range(1, k + 1):  # probing: x growth while nothing creeps
         assert swings[i] == pytest.approx(1.15 * swings[i - 1], rel=1e-4)
     # after the first creep: 2A*_est = s C / (C + j), next swing 2A*_est (1 + d / C)
@@ -142,52 +149,53 @@ def test_probing_rule_probes_then_inverts_eq11():
     env.close()
 
 
+def _grids(monkeypatch, task, **kw):
+    key = ("box", B.task_spec(task).env_task)
+    monkeypatch.setitem(B.GRIDS, key, replace(B.GRIDS[key], **kw))
+
+
 def test_searches_select_on_their_tables(monkeypatch):
     task = "random_unjam"
-    monkeypatch.setattr(R, "TRAIN_SUBSET", 4)
-    monkeypatch.setattr(R, "RULE_SUBSET", 4)
-    monkeypatch.setitem(R.FIXED_GRID, task, (0.0110, 0.0130, 0.0150))
-    monkeypatch.setattr(R, "FIXED_REFINE_STEP", 1e-3)
-    res = R.best_fixed(task)
+    _grids(monkeypatch, task, n_train=4, n_rules=4, fixed=(0.0110, 0.0130, 0.0150), fixed_refine=1e-3)
+    res = B.best_fixed(task)
     assert res.n_states == 4 and res.best in res.grid
     j = res.grid.index(res.best)
     ok = [g for g, s in zip(res.grid, res.success_rate) if s == max(res.success_rate)]
     assert res.best_success_rate == max(res.success_rate)
     assert res.mean_heat[j] == min(h for g, h in zip(res.grid, res.mean_heat) if g in ok)
-    again = R.best_fixed(task)  # from the cache: the same numbers
+    again = B.best_fixed(task)  # from the cache: the same numbers
     assert again.mean_heat == res.mean_heat
-    assert list((Path(os.environ["SLIDER_CHAIN_AGENTS_CACHE"])).glob("rtable_*fixed*.npz"))
-    monkeypatch.setitem(R.REL_GRID, task, (1.30, 1.40, 1.50))
-    orc = R.tune_oracle(task)
+    assert len(list((Path(os.environ["SLIDER_CHAIN_AGENTS_CACHE"]) / "outcomes").glob("*.json"))) == 2 * 4
+    _grids(monkeypatch, task, oracle=(1.30, 1.40, 1.50))
+    orc = B.tune_oracle(task)
     assert orc.best in (1.30, 1.40, 1.50) and orc.best_success_rate == 1.0
-    # a best c on the grid's lower edge extends the search below it (REL_BELOW)
-    monkeypatch.setitem(R.REL_GRID, task, (1.60, 1.70))
-    monkeypatch.setitem(R.REL_BELOW, task, (1.40, 1.50))
-    low = R.tune_oracle(task)
+    # a best c on the grid's lower edge extends the search below it (oracle_below)
+    _grids(monkeypatch, task, oracle=(1.60, 1.70), oracle_below=(1.40, 1.50))
+    low = B.tune_oracle(task)
     assert low.grid == [1.40, 1.50, 1.60, 1.70] and low.best in (1.40, 1.50) and low.best_success_rate == 1.0
-    monkeypatch.setattr(R, "SAFETY_GRID", (0.8, 1.2))
-    eq = R.tune_eq11_true(task)
-    assert eq.extra["spec"]["safety"] in (0.8, 1.2) and eq.n_states == 4
-    j = int(eq.best)
+    _grids(monkeypatch, task, eq11=(0.8, 1.2))
+    eq = B.tune_rule(task, "eq11")
+    assert eq.best["safety"] in (0.8, 1.2) and eq.n_states == 4 and eq.extra["env_kwargs"] == {"context_obs": True}
+    j = eq.grid.index(eq.best)
     assert eq.success_rate[j] == max(eq.success_rate)
-    monkeypatch.setitem(R.PROBE_FIRST_GRID, task, (0.007, 0.011))
-    monkeypatch.setattr(R, "PROBE_SAFETY_GRID", (1.0,))
-    pr = R.tune_probe(task)
-    assert pr.extra["spec"]["first_swing"] in (0.007, 0.011)
+    _grids(monkeypatch, task, probe_first=(0.007, 0.011), probe_safety=(1.0,))
+    pr = B.tune_rule(task, "probe")
+    assert pr.best["first_swing"] in (0.007, 0.011)
     assert pr.best_mean_heat == min(pr.mean_heat) or pr.best_success_rate == max(pr.success_rate)
+    with pytest.raises(ValueError, match="known physical parameters"):
+        B.tune_rule(task, "tension")
 
 
-@pytest.mark.parametrize("task", R.RANDOM_TASKS)
+@pytest.mark.parametrize("task", RANDOM_TASKS)
 def test_per_state_bound_and_planner_on_two_states(task, monkeypatch):
-    monkeypatch.setitem(R.PER_STATE_GRID, task, tuple(np.round(np.arange(1.10, 1.61, 0.05), 4)))
-    monkeypatch.setattr(R, "REL_REFINE_STEP", 0.01)
-    ch = R.per_state_bound(task, "eval", [0, 1])
+    _grids(monkeypatch, task, per_state=tuple(np.round(np.arange(1.10, 1.61, 0.05), 4)), per_state_refine=0.01)
+    ch = B.per_state_bound(task, "eval", [0, 1])
     assert len(ch["two_amp"]) == 2 and (all(ch["success"]) or task == "random_position")
-    pol = R.per_state_policy(task, {"eval": [0, 1]})
-    env = B.make_env(task)
-    eps = B.run_bank(pol, task, "eval", [0, 1], env=env)
-    assert [e.heat for e in eps] == pytest.approx(ch["heat"])  # the bound replays its table
-    planner = R.SimulatorPlanner(task)
+    env = make_env(task)
+    eps = B.run_bank(B.FixedAmplitude(ch["two_amp"][0], 0.03), task, "eval", [0], env=env)
+    eps += B.run_bank(B.FixedAmplitude(ch["two_amp"][1], 0.03), task, "eval", [1], env=env)
+    assert [e.heat for e in eps] == ch["heat"]  # the bound replays its table
+    planner = B.SimulatorPlanner()
     obs, _ = env.reset(options={"bank": "eval", "index": 0})
     with pytest.raises(ValueError, match="not bound"):
         planner.predict(obs)
@@ -205,7 +213,7 @@ def test_per_state_bound_and_planner_on_two_states(task, monkeypatch):
 
 # ---------------------------------------------------------------------------------- training
 def _args(tmp_path, algo, task, obs, **kw):
-    from agents.train import Args
+    from slider_chain_agents.config import Args
 
     ov = {"learning_starts": 40, "batch_size": 32, "gradient_steps": 1} if algo == "sac" else \
         {"n_steps": 16, "batch_size": 64, "n_epochs": 2}
@@ -219,8 +227,7 @@ def _args(tmp_path, algo, task, obs, **kw):
                                            ("ppo", "random_unjam", "partial"),
                                            ("ppo_lstm", "random_unjam", "partial")])
 def test_train_stop_resume_and_evaluate(tmp_path, algo, task, obs):
-    from agents.evaluate import load_sb3_policy
-    from agents.train import latest_checkpoint, train
+    from slider_chain_agents.train import latest_checkpoint, load_sb3_policy, train
 
     a = _args(tmp_path, algo, task, obs, stop_after=70)
     s = train(a)
@@ -239,10 +246,10 @@ def test_train_stop_resume_and_evaluate(tmp_path, algo, task, obs):
     assert train(a).get("skipped")  # completed: not trained again
     pol = load_sb3_policy(str(out / "model.zip"))
     assert type(pol.model).__name__ == {"ppo": "PPO", "sac": "SAC", "ppo_lstm": "RecurrentPPO"}[algo]
-    from agents.evaluate_random import evaluate_random
+    from slider_chain_agents.evaluate import evaluate
 
-    res = evaluate_random(task, [str(out / "model.zip")], out=None, sets={"eval": 2, "extrap": 1}, n_boot=200)
-    assert res["rows"][0]["summary"]["eval"]["n_states"] == 2
+    res = evaluate(task, [str(out / "model.zip")], out=None, n_states=2, n_extrap=1, n_boot=200)
+    assert res["rows"][0]["summary"]["eval"]["n_states"] == 2 and res["sets"] == {"eval": 2, "extrap": 1}
     if algo == "ppo":  # a larger budget continues the completed run from its final checkpoint
         a.total_timesteps = 256
         s = train(a)
@@ -255,7 +262,7 @@ def test_train_resumes_after_sigkill(tmp_path):
     """A real kill: the CLI run is SIGKILLed after its first checkpoint, the same command then
     finishes with the budget's number of steps, from that checkpoint."""
     out = tmp_path / "killed"
-    cmd = [sys.executable, "-m", "slider_env.cli", "train", "--algo", "ppo", "--task", "random_unjam",
+    cmd = [sys.executable, "-m", "slider_chain_agents.cli", "train", "--algo", "ppo", "--task", "random_unjam",
            "--timesteps", "2048", "--num-envs", "4", "--seed", "1", "--out", str(out), "--eval-freq", "0",
            "--checkpoint-freq", "64", "--resume", "--no-progress-bar", "--numba-threads", "1",
            "--set", "n_steps=16", "--set", "batch_size=64", "--set", "n_epochs=1"]
@@ -267,7 +274,7 @@ def test_train_resumes_after_sigkill(tmp_path):
         time.sleep(0.05)
     p.send_signal(signal.SIGKILL)
     p.wait()
-    from agents.train import latest_checkpoint
+    from slider_chain_agents.train import latest_checkpoint
 
     steps = json.loads((latest_checkpoint(out) / "state.json").read_text())["num_timesteps"]
     assert 0 < steps < 2048 and not (out / "run.json").exists()
@@ -278,8 +285,8 @@ def test_train_resumes_after_sigkill(tmp_path):
 
 
 def test_grid_runs_skips_and_copies(tmp_path, monkeypatch, capsys):
-    from agents import grid as G
-    from slider_env.cli import main
+    from slider_chain_agents import grid as G
+    from slider_chain_agents.cli import main
 
     monkeypatch.setattr(G, "CHECKPOINT_FREQ", 512)
     only = ["random_unjam_ppo_partial_s1"]
@@ -307,8 +314,9 @@ def test_grid_runs_skips_and_copies(tmp_path, monkeypatch, capsys):
 def test_every_grid_run_has_its_hyperparameters(tmp_path):
     """Each run of the grid (and of the pairs experiment) finds its YAML file, whose env kwargs
     agree with the run's observation, and exactly the pairs runs name a bank file of their own."""
-    from agents import grid as G
-    from agents.train import hyperparams_path, load_hyperparams, resolve_hyperparams
+    from slider_chain_agents import grid as G
+    from slider_chain_agents.config import hyperparams_path, load_hyperparams
+    from slider_chain_agents.train import resolve_hyperparams
 
     items = G.grid_items(str(tmp_path), pairs=True)
     assert len(items) == len(G.GRID) * len(G.SEEDS) + len(G.PAIRS_GRID) * len(G.PAIRS_SEEDS)
@@ -323,21 +331,23 @@ def test_every_grid_run_has_its_hyperparameters(tmp_path):
 
 
 def test_cli_evaluate_random_two_states(tmp_path, capsys):
-    from slider_env.cli import main
+    from slider_chain_agents.cli import main
 
     rc = main(["evaluate", "--task", "random_position", "--policy", "fixed:0.012", "--policy", "oracle:1.35",
                "--policy", "eq11-true:0.9", "--policy", "probe:0.006:0.8", "--policy", "planner",
                "--n-states", "2", "--n-extrap", "2", "--out", str(tmp_path), "--quiet", "--n-boot", "200"])
     assert rc == 0
     out = capsys.readouterr().out
-    assert "held-out: success" in out and "extrapolation: success" in out and "simulator planner" in out
+    assert "**held-out**" in out and "**extrapolation**" in out and "simulator planner" in out
     res = json.loads((tmp_path / "random_position_eval.json").read_text())
     assert [len(r["episodes"]["extrap"][0]) for r in res["rows"]] == [2] * 5
     assert (tmp_path / "random_position_traces.png").is_file() and (tmp_path / "random_position_heat.png").is_file()
     # errors name the flag, before anything runs
     assert main(["evaluate", "--task", "random_unjam", "--policy", "oracle:-1", "--out", ""]) == 2
     assert "--policy" in capsys.readouterr().err
-    assert main(["evaluate", "--task", "random_unjam", "--policy", "eq11", "--out", ""]) == 2
+    assert main(["evaluate", "--task", "random_unjam", "--policy", "tension", "--out", ""]) == 2
+    assert "known physical parameters" in capsys.readouterr().err
+    assert main(["evaluate", "--task", "random_unjam", "--policy", "nonsense", "--out", ""]) == 2
     assert "unknown policy" in capsys.readouterr().err
     assert main(["evaluate", "--task", "unjam", "--policy", "fixed:0.01", "--n-extrap", "3", "--out", ""]) == 2
     assert "--n-extrap" in capsys.readouterr().err
@@ -346,11 +356,11 @@ def test_cli_evaluate_random_two_states(tmp_path, capsys):
 def test_gap_closed_hand_made_and_undefined_without_a_gap():
     """(H_bf - H) / (H_bf - H_or) on hand-made heats; NaN (printed "—") when the oracle spends no
     less than the best fixed amplitude."""
-    from agents.baselines import Episode
-    from agents.evaluate_random import _cell, gap_closed
+    from slider_chain_agents.baselines import Episode
+    from slider_chain_agents.evaluate import gap_closed, markdown_table
 
     def eps(heats):
-        return [[Episode(i, True, h, 1, 0.0, 0.0, 10.0, False) for i, h in enumerate(heats)]]
+        return [[asdict(Episode(i, True, h, 1, 0.0, 0.0, 10.0, False)) for i, h in enumerate(heats)]]
 
     best, oracle, pol = eps([10.0, 12.0]), eps([8.0, 8.0]), eps([9.0, 9.0])  # gap 3, closed 2
     g = gap_closed(pol, best, oracle, n_boot=200)
@@ -359,5 +369,9 @@ def test_gap_closed_hand_made_and_undefined_without_a_gap():
     none = gap_closed(pol, oracle, best, n_boot=200)  # "oracle" costlier than "best fixed"
     assert np.isnan(none["gap_closed"]) and none["gap"] == -3.0
     s = {"n_seeds": 1, "success_rate": 1.0, "success_rate_ci": [1.0, 1.0], "mean_heat": 9.0, "mean_heat_ci": [9.0, 9.0],
-         "median_heat": 9.0, "median_heat_ci": [9.0, 9.0], "half_cycles": 1.0}
-    assert _cell(s, none)[-1] == "—"
+         "median_heat": 9.0, "median_heat_ci": [9.0, 9.0], "half_cycles": 1.0, "work": 0.0, "dissipation": 0.0}
+    rows = [{"label": "a", "spec": "best-fixed", "summary": {"eval": s}, "vs_ref": None, "gap": {"eval": none}},
+            {"label": "b", "spec": "oracle", "summary": {"eval": s}, "vs_ref": None, "gap": {"eval": g}}]
+    table = markdown_table("random_unjam", rows, {"eval": 2}, rows[0], "default")
+    cells = [line.split(" | ") for line in table.splitlines() if line.startswith("| a ") or line.startswith("| b ")]
+    assert cells[0][-3] == "—" and cells[1][-3].startswith("67 % [")  # the gap column, before work, dissipation

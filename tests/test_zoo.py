@@ -1,13 +1,17 @@
 """rl-baselines3-zoo as a client: ``rl_zoo3.train`` trains SAC on a registered id for a few
 hundred steps with the project's own hyperparameter file (``-conf``) and saves a model."""
 
+import importlib.util
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
-pytest.importorskip("rl_zoo3", reason="the [zoo] extra is not installed")
+# not imported here: importing rl_zoo3 replaces Gymnasium's TimeLimit for the whole process (its
+# PatchedTimeLimit adds "TimeLimit.truncated" to every info), which would change other tests' envs
+pytestmark = pytest.mark.skipif(importlib.util.find_spec("rl_zoo3") is None,
+                                reason="the [zoo] extra is not installed")
 ROOT = Path(__file__).resolve().parent.parent
 
 

@@ -1,4 +1,4 @@
-"""``slider-chain demo``: the main job of a fresh machine, in about ten minutes on 2 cores.
+"""``slider-chain demo``: the main job of a fresh machine.
 
 1. a quick reproduction of the paper (figures 2-11 at reduced length, REPRODUCTION.md);
 2. a short PPO run on the unjam task (the native vector env through the SB3 adapter);
@@ -6,13 +6,15 @@
    written as a markdown table.
 
 Everything goes under ``--out`` (default ``demo_out``); rerunning resumes the reproduction's
-store. The README's agent tables come from the longer runs in ``agents/results``.
+store and trains the short agent again.
 """
 
 from __future__ import annotations
 
 import time
 from pathlib import Path
+
+from slider_env.checks import check_int, check_output_dir
 
 #: PPO budget of the demo (environment steps): enough to see learning, not a converged agent.
 DEMO_TIMESTEPS = 20_000
@@ -22,22 +24,22 @@ DEMO_EVAL_STATES = 64
 
 def run_demo(out="demo_out", timesteps: int = DEMO_TIMESTEPS, eval_states: int = DEMO_EVAL_STATES,
              skip_reproduction: bool = False) -> dict:
-    from agents.evaluate import evaluate
-    from agents.train import Args, train
+    from slider_env.reproduce import run_reproduction
 
-    from .reproduce import run_reproduction
+    from .config import Args
+    from .evaluate import evaluate
+    from .train import train
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     report = None
     if not skip_reproduction:
-        report = run_reproduction("quick", out_dir=out / "reproduction",
-                                  command=f"slider-chain demo --out {out}")
+        report = run_reproduction("quick", out_dir=out / "reproduction", command=f"slider-chain demo --out {out}")
     t1 = time.perf_counter()
     run_dir = out / "agents" / "ppo_unjam_demo"
-    train(Args(algo="ppo", task="unjam", total_timesteps=int(timesteps), seed=1, out=str(run_dir),
-               eval_freq=0, checkpoint_freq=0, progress_bar=False))
+    train(Args(algo="ppo", task="unjam", total_timesteps=int(timesteps), seed=1, out=str(run_dir), eval_freq=0,
+               checkpoint_freq=0, progress_bar=False, force=True))
     t2 = time.perf_counter()
     res = evaluate("unjam", ["fixed:0.011", "eq11", f"PPO ({timesteps} steps)={run_dir / 'model.zip'}"],
                    out=str(out / "agents"), n_states=int(eval_states), reference="fixed:0.011")
@@ -61,8 +63,6 @@ def register(sub) -> None:
 
 
 def _cmd(a) -> int:
-    from .cli import check_int, check_output_dir
-
     check_int("--timesteps", a.timesteps, 1)
     check_int("--eval-states", a.eval_states, 1, 128)
     check_output_dir("--out", a.out)  # before any work: an unwritable --out is a one-line error
