@@ -52,7 +52,8 @@ import json
 import math
 import os
 import time
-from dataclasses import asdict, dataclass, field, fields
+import zlib
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Sequence
 
@@ -69,6 +70,8 @@ from .train import load_sb3_policy
 ONSET_JUMP = 0.01
 #: Growth of the probing rule's swing while nothing creeps.
 PROBE_GROWTH = 1.15
+#: Amplitude of the action perturbation of an evaluation replica (``rollout``), in action units.
+ACTION_NOISE = 1e-6
 
 
 def banks_of(task: str, env_kwargs: dict | None = None) -> dict:
@@ -95,6 +98,11 @@ class SearchGrids:
     theta_safety: tuple = (0.6, 0.8, 0.9, 1.0, 1.1, 1.2, 1.4, 1.6, 1.8, 2.0)
     tension_gain: tuple = (0.0, 0.5, 1.0)
     tension_safety: tuple = tuple(round(0.80 + 0.04 * i, 3) for i in range(16))
+    planner: dict = field(default_factory=dict)   # SimulatorPlanner's search (default: dense grids)
+    n_supervised: int = 2048      # first train entries of fit_supervised
+    margin: tuple = tuple(round(-0.10 + 0.01 * i, 3) for i in range(51))   # log margins of fit_supervised
+    ladder_first: tuple = ()      # 2A of the ladder's first half-cycle (empty: the fixed grid's)
+    ladder_growth: tuple = (1.0, 1.05, 1.1, 1.2, 1.35, 1.5, 1.75, 2.0)
 
 
 def _steps(lo: float, step: float, n: int, digits: int = 7) -> tuple:
@@ -115,11 +123,19 @@ GRIDS[("box", "unjam")] = SearchGrids(512, 256, _steps(0.0100, 1e-4, 101), 1e-5,
 GRIDS[("box", "position")] = SearchGrids(512, 256, _steps(0.0040, 1.5e-4, 121), 1e-5, _steps(1.04, 0.01, 77, 4),
                                          True, 0.0005, _steps(0.70, 0.02, 51, 3), _ORACLE["position"],
                                          _steps(0.98, 0.005, 12, 4), _PROBE_FIRST["position"])
+for _t in ("unjam", "position"):
+    # the v0 randomised tables' planner bisected the reaching swing; the settled starts' searches
+    # are dense (the grids above cover their amplitudes: one swing from theta = 0 unjams at 2A =
+    # 1.1-1.6 x 2A*)
+    GRIDS[("box", _t)] = replace(GRIDS[("box", _t)], planner={"scan": 12, "fine": 0, "bisect": 12})
+    GRIDS[("box-settled", _t)] = replace(GRIDS[("box", _t)], planner={},
+                                         ladder_first=_steps(0.0110, 5e-4, 15) if _t == "unjam" else _steps(0.004, 1e-3, 13))
 
 
 def grids_of(task: str) -> SearchGrids:
     s = task_spec(task)
-    return GRIDS[("box" if s.varies else "point", s.env_task)]
+    kind = "point" if not s.varies else "box-settled" if s.kwargs.get("start") == "settled" else "box"
+    return GRIDS[(kind, s.env_task)]
 
 
 # ---------------------------------------------------------------------------------- cache
@@ -130,7 +146,7 @@ def cache_dir() -> Path:
     return p
 
 
-def _key(*parts) -> str:
+def cache_key(*parts) -> str:
     """Hash of a result's inputs and the exact solver's version."""
     return hashlib.sha256(json.dumps(("solver", EXACT_SOLVER_VERSION) + tuple(parts), sort_keys=True,
                                      default=str).encode()).hexdigest()[:20]
@@ -421,26 +437,143 @@ class StartThetaRule(ProbingRule):
         super().__init__(decoder, None, safety, growth, C, start_k=k)
 
 
+def _row_state(state, episode_start, K: int, width: int) -> tuple[np.ndarray, np.ndarray]:
+    """(an SB3 state per row [K, width], NaN where an episode starts; the start mask [K])."""
+    st = np.full((K, width), np.nan) if state is None else np.array(state, dtype=np.float64).reshape(K, width)
+    starts = np.ones(K, dtype=bool) if state is None or episode_start is None else \
+        np.asarray(episode_start, bool).reshape(K)
+    st[starts] = np.nan
+    return st, starts
+
+
+class Ladder(BaselinePolicy):
+    """An escalation ladder: the k-th half-cycle of an episode (k = 0, 1, ...) has
+    2A = first x growth^k (capped at 2A_max). It reads nothing but the episode's step count (a
+    partial view whose reset tells nothing of the context); ``first`` and ``growth`` are tuned on
+    training entries (``tune_rule``); growth 1 is a fixed amplitude. SB3 ``state``: the step
+    count per row."""
+
+    name = "ladder"
+
+    def __init__(self, decoder: ObservationDecoder, first: float, growth: float = 1.2):
+        super().__init__(decoder.two_amp_max)
+        self.first, self.growth = _positive("first", first), _positive("growth", growth, 1.0 - 1e-12)
+
+    def two_amps(self, obs, state, episode_start):
+        st, starts = _row_state(state, episode_start, obs.shape[0], 1)
+        k = np.where(starts, 0.0, st[:, 0] + 1.0)
+        return self.first * self.growth ** k, k[:, None]
+
+
+class Supervised(BaselinePolicy):
+    """The "read the chain" baseline: at the start of an episode 2A = exp(f(obs) + margin), kept
+    for the whole episode, with f a regressor of the log of each training state's per-state best
+    amplitude from its reset observation (``fit_supervised``: gradient boosting, trained on
+    training entries only, the margin chosen out of fold). SB3 ``state``: the 2A per row."""
+
+    name = "supervised"
+
+    def __init__(self, decoder: ObservationDecoder, path: str, margin: float = 0.0, digest: str | None = None):
+        import pickle
+
+        super().__init__(decoder.two_amp_max)
+        with open(path, "rb") as f:
+            self.model = pickle.load(f)  # noqa: S301 - the project's own cache file, checked by its digest
+        if digest is not None and file_digest(path) != digest:
+            raise ValueError(f"the supervised model {path!r} is not the one its spec names (digest)")
+        self.margin = float(margin)
+
+    def two_amps(self, obs, state, episode_start):
+        st, starts = _row_state(state, episode_start, obs.shape[0], 1)
+        if starts.any():
+            with one_thread():
+                st[starts, 0] = np.exp(self.model.predict(obs[starts].astype(np.float64)) + self.margin)
+        return st[:, 0].copy(), st
+
+
+class ModelPolicy(BaselinePolicy):
+    """The model-based agent's policy (``model_based``): a learned model of the jump of the next
+    half-cycle, quantile regressors j_q(obs, 2A) (q in ``quantiles``), inverted on a dense grid of
+    2A over (0, 2A_max] at every step. Unjam: the smallest 2A whose q-quantile jump reaches the
+    distance left (``q``: an index of ``quantiles``). Position: the 2A whose median jump lands at
+    the window's centre minus ``kappa`` x the half-width of its (low, high) quantile interval
+    (the median when kappa = 0; aiming short when the model is unsure, to land with the next
+    swing). ``q`` and ``kappa`` are tuned on training entries. SB3 ``state``: unused."""
+
+    name = "model"
+    GRID = 160
+
+    def __init__(self, decoder: ObservationDecoder, path: str, q: int = 1, kappa: float = 0.0,
+                 digest: str | None = None):
+        import pickle
+
+        super().__init__(decoder.two_amp_max)
+        if digest is not None and file_digest(path) != digest:
+            raise ValueError(f"the model {path!r} is not the one its spec names (digest)")
+        with open(path, "rb") as f:
+            saved = pickle.load(f)  # noqa: S301 - the project's own cache file, checked by its digest
+        self.models, self.quantiles = saved["models"], saved["quantiles"]
+        self.decoder, self.q, self.kappa = decoder, int(q), float(kappa)
+        self.grid = np.linspace(0.0, self.two_amp_max, self.GRID + 1)[1:]
+
+    def jumps(self, obs: np.ndarray, which) -> np.ndarray:
+        """[K, len(which), GRID] predicted jumps (quantile models ``which``) of every grid 2A
+        (features: the observation and log 2A, as ``model_based.collect`` records them)."""
+        K, G = obs.shape[0], self.grid.size
+        X = np.concatenate([np.repeat(obs.astype(np.float64), G, axis=0),
+                            np.tile(np.log(self.grid), K)[:, None]], axis=1)
+        with one_thread():
+            return np.stack([self.models[i].predict(X).reshape(K, G) for i in which], axis=1)
+
+    def two_amps(self, obs, state, episode_start):
+        x = self.decoder.displacement(obs)
+        out = np.empty(obs.shape[0])
+        D = self.decoder.target_distance
+        if self.decoder.task == "unjam":
+            J = self.jumps(obs, [self.q])[:, 0]
+            for k in range(obs.shape[0]):
+                ok = np.flatnonzero(x[k] + J[k] >= D)
+                out[k] = self.grid[ok[0]] if ok.size else self.grid[-1]
+            return out, state
+        lo, mid, hi = 0, len(self.quantiles) // 2, len(self.quantiles) - 1
+        J = self.jumps(obs, [lo, mid, hi])
+        for k in range(obs.shape[0]):
+            aim = D - self.kappa * 0.5 * (J[k, 2] - J[k, 0])
+            out[k] = self.grid[int(np.argmin(np.abs(x[k] + J[k, 1] - aim)))]
+        return out, state
+
+
+def one_thread():
+    """scikit-learn's OpenMP on one thread: a policy predicts a few rows per step, where thread
+    start-up and spinning cost more than the work (and the pool's processes share the cores)."""
+    from threadpoolctl import threadpool_limits
+
+    return threadpool_limits(1)
+
+
+def file_digest(path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:20]
+
+
 class SimulatorPlanner(BaselinePolicy):
     """Plans of one or two swings searched on a copy of the env it acts in (a ceiling).
 
     ``bind(env)`` attaches it to a ``gym.make`` env, whose current observation ``predict`` then
     requires. From the env's state (``get_state``/``set_state`` on a private copy): the cheapest
-    single finishing swing (unjam: x >= D; position: in the window), by a scan of ``SCAN``
-    amplitudes then ``BISECT`` bisections of the smallest swing that reaches the target (which
-    assumes the displacement grows with the amplitude), and for first swings ``FIRST`` x that swing
+    single finishing swing (unjam: x >= D; position: in the window), on dense grids of the swing
+    that reaches the target (``_finish``: ``scan`` then ``fine`` amplitudes; the v0 tables' planner
+    used ``scan`` 12 and ``bisect`` 12), and for first swings ``FIRST`` x that swing
     (0: a phase flip) the cheapest finishing second swing, refined between the best first swing's
     neighbours. It plays the cheapest plan while the env does exactly what the simulation said,
     else replans. Counters: ``n_sims`` (simulated half-cycles), ``n_plans``.
     """
 
     name = "planner"
-    SCAN = 12
-    BISECT = 12
     FIRST = (0.0, 0.2, 0.4, 0.6, 0.7, 0.8, 0.85, 0.9, 0.95, 0.98)
 
-    def __init__(self, two_amp_max: float = 0.03):
+    def __init__(self, two_amp_max: float = 0.03, scan: int = 40, fine: int = 24, bisect: int = 0):
         super().__init__(two_amp_max)
+        self.scan, self.fine, self.bisect = int(scan), int(fine), int(bisect)
         self.env = self.sim = self._expect = None
         self._plan: list = []
         self.n_sims = self.n_plans = 0
@@ -464,11 +597,14 @@ class SimulatorPlanner(BaselinePolicy):
 
     def _finish(self, snap):
         """(the smallest swing that reaches the target or None, the cheapest single finishing swing
-        (2A, heat, obs) or None)."""
+        (2A, heat, obs) or None): the first of ``scan`` amplitudes over (0, 2A_max] that reaches
+        it, then the first of ``fine`` amplitudes between the scan point below and that one (dense
+        grids: the displacement of one swing is a staircase, not monotone in the amplitude), or
+        with ``bisect`` > 0 that many bisections instead (which assume it is monotone)."""
         t = self.sim.task
         target = float(t.target_distance) - (float(t.delta) if self.position else 0.0)
         prev, hit = 0.0, None
-        for a in np.linspace(0.0, self.two_amp_max, self.SCAN + 1)[1:]:
+        for a in np.linspace(0.0, self.two_amp_max, self.scan + 1)[1:]:
             r = self._step(snap, a)
             if r[1] >= target:
                 hit = (a, r)
@@ -476,15 +612,24 @@ class SimulatorPlanner(BaselinePolicy):
             prev = a
         if hit is None:
             return None, None
-        (hi, rhi), lo = hit, prev
-        for _ in range(self.BISECT):
-            mid = 0.5 * (lo + hi)
-            r = self._step(snap, mid)
-            if r[1] >= target:
-                hi, rhi = mid, r
-            else:
-                lo = mid
-        return hi, ((hi, rhi[2], rhi[5]) if rhi[4] else None)
+        if self.bisect:
+            (hi, rhi), lo = hit, prev
+            for _ in range(self.bisect):
+                mid = 0.5 * (lo + hi)
+                r = self._step(snap, mid)
+                if r[1] >= target:
+                    hi, rhi = mid, r
+                else:
+                    lo = mid
+            hit = (hi, rhi)
+        else:
+            for a in np.linspace(prev, hit[0], self.fine + 2)[1:-1]:
+                r = self._step(snap, a)
+                if r[1] >= target:
+                    hit = (a, r)
+                    break
+        a, r = hit
+        return a, ((a, r[2], r[5]) if r[4] else None)
 
     def _two(self, snap, a1: float):
         r1 = self._step(snap, a1)
@@ -541,18 +686,19 @@ class SimulatorPlanner(BaselinePolicy):
 
 
 RULES = {"eq11": Eq11Feedback, "tension": TensionHeuristic, "oracle": ContextOracle, "probe": ProbingRule,
-         "start-theta": StartThetaRule}
+         "start-theta": StartThetaRule, "ladder": Ladder, "supervised": Supervised, "model": ModelPolicy}
 
 
 def make_policy(spec: dict, env, task: str):
     """The policy of a JSON-able spec {"policy": "fixed" | "eq11" | "tension" | "oracle" |
-    "probe" | "start-theta" | "planner" | "sb3", its arguments...} acting in ``env``."""
+    "probe" | "start-theta" | "ladder" | "supervised" | "model" | "planner" | "sb3", its arguments...}
+    acting in ``env``."""
     kind = spec["policy"]
-    kw = {k: v for k, v in spec.items() if k not in ("policy", "digest")}
+    kw = {k: v for k, v in spec.items() if k != "policy" and (k != "digest" or kind in ("supervised", "model"))}
     if kind == "fixed":
         return FixedAmplitude(two_amp_max=env.unwrapped.two_amp_max, **kw)
     if kind == "planner":
-        return SimulatorPlanner().bind(env)
+        return SimulatorPlanner(**kw).bind(env)
     if kind == "sb3":
         return load_sb3_policy(task=task, **kw)
     if kind not in RULES:
@@ -583,10 +729,18 @@ def is_success(env_task: str, terminated: bool, info: dict) -> bool:
     return bool(info["is_success"]) if env_task == "position" else bool(terminated)
 
 
-def rollout(policy, env, bank: str, index: int, trace: bool = True) -> Episode:
-    """One episode from bank entry ``index``, deterministic actions, until it ends."""
+def rollout(policy, env, bank: str, index: int, trace: bool = True, replica: int = 0,
+            noise: float = ACTION_NOISE) -> Episode:
+    """One episode from bank entry ``index``, deterministic actions, until it ends.
+
+    ``replica`` r > 0 adds to every action a perturbation u ``noise`` with u ~ U(-1, 1) drawn from
+    ``default_rng([r, index, crc32(bank)])`` (float64, then clipped to the action space): far
+    below any physical scale (``ACTION_NOISE`` = 1e-6 of the action range, 1.5e-8 in 2A at
+    two_amp_max 0.03) but above the last bits, so replicas sample the neighbourhood in which
+    another machine's arithmetic would put the episode. Replica 0 is the unperturbed episode."""
     obs, info = env.reset(options={"bank": bank, "index": int(index)})
     env_task = env.unwrapped.task.name
+    rng = np.random.default_rng([int(replica), int(index), zlib.crc32(bank.encode())]) if replica else None
     state, start = None, np.ones(1, dtype=bool)
     work = diss = 0.0
     tas, xs, hs = [], [], []
@@ -594,7 +748,10 @@ def rollout(policy, env, bank: str, index: int, trace: bool = True) -> Episode:
     while True:
         action, state = policy.predict(obs, state=state, episode_start=start, deterministic=True)
         start = np.zeros(1, dtype=bool)
-        obs, _, terminated, truncated, info = env.step(np.asarray(action, dtype=np.float32).reshape(1))
+        a = np.asarray(action, dtype=np.float32).reshape(1)
+        if rng is not None:
+            a = np.clip(a.astype(np.float64) + noise * rng.uniform(-1.0, 1.0), -1.0, 1.0)
+        obs, _, terminated, truncated, info = env.step(a)
         steps += 1
         work += info["work"]
         diss += info["dissipation"]
@@ -641,7 +798,9 @@ def _outcomes_job(env, bank, i, specs, policy) -> dict:
 
 
 def _episode_job(env, bank, i, spec, policy) -> dict:
-    return asdict(rollout(policy(spec), env, bank, i))
+    pol = {k: v for k, v in spec.items() if k not in ("replica", "noise")}
+    return asdict(rollout(policy(pol), env, bank, i, replica=int(spec.get("replica", 0)),
+                          noise=float(spec.get("noise", ACTION_NOISE))))
 
 
 JOBS = {"outcomes": _outcomes_job, "episode": _episode_job}
@@ -723,7 +882,7 @@ def state_results(job: str, task: str, requests: Sequence[tuple], workers=None, 
         if not 0 <= int(i) < len(b):
             raise ValueError(f"bank {bank!r} has entries 0..{len(b) - 1}, not {i!r}")
         reqs.append((bank, int(i), payload, dict(env_kwargs or {})))
-        paths.append(d / f"{_key(job, spec.env_id, spec.kwargs, reqs[-1][3], bank, b.fingerprint([i]), payload)}.json")
+        paths.append(d / f"{cache_key(job, spec.env_id, spec.kwargs, reqs[-1][3], bank, b.fingerprint([i]), payload)}.json")
     out = [_read(p, job, r[1], r[2]) if use_cache else None for p, r in zip(paths, reqs)]
     todo = [k for k, r in enumerate(out) if r is None]
     if todo:
@@ -921,6 +1080,9 @@ def rule_specs(task: str, rule: str) -> tuple[list, dict]:
         ref = reference_dead_swing(ObservationDecoder.for_task(task))
         return [{"policy": "tension", "gain": a, "safety": s, "dead_ref": ref}
                 for a in g.tension_gain for s in g.tension_safety], {}
+    if rule == "ladder":
+        return [{"policy": "ladder", "first": f, "growth": q} for f in (g.ladder_first or g.fixed)
+                for q in g.ladder_growth], {"observation": "partial"}
     C = train_C(task)
     if rule == "probe":
         return [{"policy": "probe", "first_swing": f, "safety": s, "growth": PROBE_GROWTH, "C": C}
@@ -944,3 +1106,50 @@ def tune_rule(task: str, rule: str, success_tol: float = 0.0, workers=None, use_
     heat = np.array([r["heat"] for r in recs])
     j = select_best(range(len(specs)), succ, heat, success_tol)
     return _search(rule, task, idx, specs, succ, heat, j, t0, {"env_kwargs": env_kwargs})
+
+
+def gbm():
+    from sklearn.ensemble import HistGradientBoostingRegressor
+
+    return HistGradientBoostingRegressor(max_iter=300, learning_rate=0.05, random_state=0)
+
+
+def fit_supervised(task: str, workers=None, use_cache: bool = True, progress: bool = False) -> Search:
+    """The "read the chain" baseline's regressor and margin: on the first ``n_supervised`` train
+    entries, the log of each state's per-state best amplitude (``per_state_bound``) regressed on
+    its reset observation (the task's default, full view) by gradient boosting; 5-fold
+    out-of-fold predictions f_oof and the margin m of ``margin`` whose fixed amplitudes
+    2A = exp(f_oof + m) give the best ``select_best`` on those entries; the final regressor fitted
+    on all of them and pickled in ``cache_dir()/supervised/``. ``best``: the policy spec
+    {"policy": "supervised", "path", "margin", "digest"}; ``extra``: the out-of-fold R^2."""
+    import pickle
+
+    import sklearn
+    from sklearn.model_selection import KFold, cross_val_predict
+
+    g, t0, spec = grids_of(task), time.perf_counter(), task_spec(task)
+    idx = train_indices(task, g.n_supervised)
+    ch = per_state_bound(task, "train", idx, workers, use_cache, progress)
+    X = start_observations(task, "train", idx).astype(np.float64)
+    y = np.log(np.array(ch["two_amp"]))
+    oof = cross_val_predict(gbm(), X, y, cv=KFold(5, shuffle=True, random_state=0))
+    margins = np.array(g.margin)
+    tam = components(task).action.two_amp_max
+    tab = amplitude_table(task, "train", idx, np.minimum(np.exp(oof)[:, None] * np.exp(margins)[None, :], tam),
+                          workers, use_cache, progress, "supervised margin")
+    j = select_best(margins, tab["success"], tab["heat"])
+    d = cache_dir() / "supervised"
+    d.mkdir(exist_ok=True)
+    key = cache_key("supervised", spec.env_id, spec.kwargs, banks_of(task)["train"].fingerprint(idx),
+                    hashlib.sha256(y.tobytes()).hexdigest(), sklearn.__version__)
+    path = d / f"{key}.pkl"
+    if not (use_cache and path.is_file()):
+        model = gbm().fit(X, y)
+        tmp = path.with_suffix(f".{os.getpid()}.tmp")
+        tmp.write_bytes(pickle.dumps(model))
+        os.replace(tmp, path)
+    best = {"policy": "supervised", "path": str(path), "margin": float(margins[j]), "digest": file_digest(path)}
+    r2 = float(1.0 - np.mean((y - oof) ** 2) / np.var(y))
+    return Search("supervised", task, "train", len(idx), margins.tolist(), tab["success"].mean(0).tolist(),
+                  tab["heat"].mean(0).tolist(), best, float(tab["success"][:, j].mean()),
+                  float(tab["heat"][:, j].mean()), time.perf_counter() - t0, {"oof_r2": r2, "margin": float(margins[j])})

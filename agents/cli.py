@@ -78,6 +78,7 @@ def _cmd_train(a) -> int:
 
 def _cmd_evaluate(a) -> int:
     check_int("--n-boot", a.n_boot, 100, 1_000_000)
+    check_int("--replicas", a.replicas, 1, 100)
     if a.curves:
         return _curves(a)
     from .evaluate import check_policy_spec, evaluate
@@ -101,7 +102,7 @@ def _cmd_evaluate(a) -> int:
         check_output_dir("--out", a.out)
     res = evaluate(a.task, a.policy, out=a.out or None, n_states=a.n_states, n_extrap=a.n_extrap,
                    reference=a.reference, trace_index=a.trace_index, use_cache=not a.no_cache, progress=not a.quiet,
-                   plots=not a.no_plots, n_boot=a.n_boot, workers=a.workers)
+                   plots=not a.no_plots, n_boot=a.n_boot, workers=a.workers, replicas=a.replicas)
     print(res["table_markdown"])
     if a.out:
         print(f"\nwrote {a.out}/{a.task}_eval.json, {a.task}_table.md"
@@ -153,6 +154,9 @@ def register_evaluate(sub) -> None:
     p.add_argument("--reference", default=None,
                    help="spec of the reference row of the Δ column (default: best-fixed if evaluated, else the first)")
     p.add_argument("--n-boot", type=int, default=10_000, help="bootstrap resamples")
+    p.add_argument("--replicas", type=int, default=1,
+                   help="run every (state, policy) also at replicas - 1 perturbed-action replicas (statistics on the "
+                        "per-state means: tables that reproduce on another machine within their CIs)")
     p.add_argument("--no-cache", action="store_true", help="recompute instead of reading the caches")
     p.add_argument("--no-plots", action="store_true", help="skip the plots")
     p.add_argument("--quiet", action="store_true", help="no progress records")
@@ -161,7 +165,118 @@ def register_evaluate(sub) -> None:
     p.set_defaults(func=_cmd_evaluate)
 
 
-REGISTRARS = (register_train, register_evaluate, register_grid, register_demo)
+# ---------------------------------------------------------------------------------- v1 tools
+def register_leak(sub) -> None:
+    """``slider-chain leak``: ``leak.leak_report`` of tasks, as one markdown table."""
+
+    def cmd(a) -> int:
+        from pathlib import Path
+
+        from .leak import TARGETS, leak_report, markdown
+
+        check_int("--n-train", a.n_train, 10, 10**6)
+        if a.out:
+            check_output_dir("--out", a.out)
+        reps = [leak_report(t, a.n_train, TARGETS if a.amplitude else ("two_amp_critical",), a.workers,
+                            progress=not a.quiet) for t in a.task]
+        text = markdown(reps)
+        print(text)
+        if a.out:
+            (Path(a.out) / "leak.md").write_text(text + "\n")
+            (Path(a.out) / "leak.json").write_text(json.dumps(reps, indent=1))
+        return 0
+
+    varying = [t for t in TASKS if task_spec(t).varies]
+    p = sub.add_parser("leak", help="how much the reset observation tells about the hidden context (R^2)")
+    p.add_argument("--task", action="append", choices=varying, required=True, help="repeatable")
+    p.add_argument("--n-train", type=int, default=2048, help="first train entries")
+    p.add_argument("--amplitude", action="store_true",
+                   help="also the per-state unjam amplitude target (runs the per-state bound: minutes)")
+    p.add_argument("--workers", type=int, default=None, help="processes of the per-state bound")
+    p.add_argument("--out", default="", help="directory of leak.md and leak.json ('' for none)")
+    p.add_argument("--quiet", action="store_true", help="no progress records")
+    p.set_defaults(func=cmd)
+
+
+def register_tune(sub) -> None:
+    """``slider-chain tune``: ``tune.tune`` (Optuna)."""
+    spaces = ("sac", "ppo")
+
+    def cmd(a) -> int:
+        from .tune import tune
+
+        check_int("--trials", a.trials, 1, 1000)
+        check_int("--timesteps", a.timesteps, 100, 10**9)
+        check_seed("--seed", a.seed)
+        check_output_dir("--out", a.out)
+        r = tune(a.algo, a.task, a.trials, a.timesteps, a.out, a.seed, a.observation)
+        print(f"best trial {r['best']['trial']}: score {r['best']['score']:.5f}; wrote {r['file']}")
+        return 0
+
+    p = sub.add_parser("tune", help="tune an algorithm's hyperparameters with Optuna (short runs)")
+    p.add_argument("--algo", choices=spaces, required=True)
+    p.add_argument("--task", choices=tuple(TASKS), required=True)
+    p.add_argument("--observation", choices=("full", "partial"), default="full")
+    p.add_argument("--trials", type=int, default=6)
+    p.add_argument("--timesteps", type=int, default=20_000)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default=f"{config.OUT_ROOT}/tune")
+    p.set_defaults(func=cmd)
+
+
+def register_model(sub) -> None:
+    """``slider-chain fit-model``: ``model_based.fit``."""
+
+    def cmd(a) -> int:
+        from .model_based import fit
+
+        check_int("--n-states", a.n_states, 10, 10**6)
+        check_int("--episodes", a.episodes, 1, 1000)
+        if a.workers is not None:
+            check_int("--workers", a.workers, 1, 4096)
+        r = fit(a.task, a.n_states, episodes=a.episodes, workers=a.workers, progress=not a.quiet)
+        s = r["search"]
+        print(f"model-based agent of {a.task}: {r['n_samples']} samples; selected {json.dumps(s.best)} "
+              f"(train success {100 * s.best_success_rate:.1f} %, mean heat {1e3 * s.best_mean_heat:.3f}e-3)")
+        return 0
+
+    p = sub.add_parser("fit-model", help="collect data, fit and tune the model-based agent of a task")
+    p.add_argument("--task", choices=[t for t in TASKS if task_spec(t).varies], required=True)
+    p.add_argument("--n-states", type=int, default=2048, help="first train entries of the data")
+    p.add_argument("--episodes", type=int, default=6, help="random-amplitude episodes per entry")
+    p.add_argument("--workers", type=int, default=None, help="processes")
+    p.add_argument("--quiet", action="store_true", help="no progress records")
+    p.set_defaults(func=cmd)
+
+
+def register_imitate(sub) -> None:
+    """``slider-chain imitate``: ``imitate.imitate`` (behaviour cloning and DAgger of the planner)."""
+
+    def cmd(a) -> int:
+        from .imitate import imitate
+
+        check_int("--n-states", a.n_states, 1, 10**6)
+        check_int("--dagger", a.dagger, 0, 20)
+        check_seed("--seed", a.seed)
+        check_output_dir("--out", a.out)
+        r = imitate(a.task, a.out, a.n_states, a.dagger, a.seed, a.workers, progress=not a.quiet)
+        print(f"wrote {a.out}/model.zip ({r['imitation']['rounds'][-1]['n_samples']} labels, "
+              f"{r['wall_s'] / 60:.1f} min)")
+        return 0
+
+    p = sub.add_parser("imitate", help="behaviour cloning and DAgger of the simulator planner (an SB3 policy)")
+    p.add_argument("--task", choices=[t for t in TASKS if task_spec(t).varies], required=True)
+    p.add_argument("--n-states", type=int, default=512, help="first train entries")
+    p.add_argument("--dagger", type=int, default=2, help="DAgger rounds after behaviour cloning")
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--workers", type=int, default=None)
+    p.add_argument("--out", default=f"{config.OUT_ROOT}/imitate")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd)
+
+
+REGISTRARS = (register_train, register_evaluate, register_grid, register_tune, register_leak, register_model,
+              register_imitate, register_demo)
 
 
 def main(argv=None) -> int:

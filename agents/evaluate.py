@@ -55,15 +55,18 @@ SPECS = {
     "tension": [("gain", "the gain", 0.0, False), ("safety", "the safety factor", 0.0, True)],
     "probe": [("first_swing", "the first swing", 0.0, True), ("safety", "the safety factor", 0.0, True)],
     "start-theta": [("k", "k", 0.0, True), ("safety", "the safety factor", 0.0, True)], "per-state": [], "planner": [],
+    "ladder": [("first", "the first 2A", 0.0, True), ("growth", "the growth", 1.0, False)], "supervised": [],
+    "model": [],
 }
 LABELS = {"oracle": "context oracle ({c:g} x 2A*)", "eq11": "eq. 11{how} (safety {safety:g})",
           "tension": "tension heuristic (gain {gain:g}, safety {safety:g})",
           "probe": "probing rule (first swing {milli:g}e-3, safety {safety:g})",
-          "start-theta": "start-theta rule (k {k:g}, safety {safety:g})"}
+          "start-theta": "start-theta rule (k {k:g}, safety {safety:g})",
+          "ladder": "escalation ladder (first 2A {milli2:g}e-3, growth {growth:g})"}
 ALIASES = {"eq11-true": "eq11"}
 _HELP = ("use fixed:<2A>, best-fixed[:<tol>], oracle[:<c>], eq11[:<safety>], tension[:<gain>:<safety>], "
-         "probe[:<first_swing>:<safety>], start-theta[:<k>:<safety>], per-state, planner or PATH.zip "
-         "(a glob pools seeds)")
+         "probe[:<first_swing>:<safety>], start-theta[:<k>:<safety>], ladder[:<first>:<growth>], supervised, "
+         "model, per-state, planner or PATH.zip (a glob pools seeds)")
 
 
 # ---------------------------------------------------------------------------------- specs
@@ -145,12 +148,24 @@ def parse_policy(spec: str, task: str, use_cache: bool = True, progress: bool = 
             res = B.tune_oracle(task, **kw) if head == "oracle" else B.tune_rule(task, head, **kw)
             p, info = res.best if head != "oracle" else {**specs[0], "c": res.best}, {"search": res.to_dict()}
         pols = [p]
-        default = LABELS[head].format(**p, milli=1e3 * p.get("first_swing", 0.0),
+        default = LABELS[head].format(**p, milli=1e3 * p.get("first_swing", 0.0), milli2=1e3 * p.get("first", 0.0),
                                       how=", true parameters" if ts.varies else " feedback")
+    elif head == "model":
+        from .model_based import fit
+
+        res = fit(task, workers=workers, use_cache=use_cache, progress=progress)
+        pols, kind, info = [res["spec"]], "learned", {"search": res["search"].to_dict(), "n_samples": res["n_samples"]}
+        default = "model-based agent (learned jump model, inverted)"
+    elif head == "supervised":
+        res = B.fit_supervised(task, **kw)
+        pols, info = [res.best], {"search": res.to_dict()}
+        default = (f"supervised, reads the chain (margin {res.best['margin']:+.2f}, out-of-fold R² "
+                   f"{res.extra['oof_r2']:.2f})")
     elif head == "per-state":
         pols, kind, default = [{"policy": "per-state"}], "bound", "per-state best fixed (bound)"
     elif head == "planner":
-        pols, kind, default = [{"policy": "planner"}], "ceiling", "simulator planner, 1-2 swings (ceiling)"
+        pols, kind = [{"policy": "planner", **B.grids_of(task).planner}], "ceiling"
+        default = "simulator planner, 1-2 swings (ceiling)"
     else:  # a model file, or a glob of them (seeds)
         paths = sorted(glob.glob(body)) if any(ch in body for ch in "*?[") else [body]
         kws = [{k: v for k, v in run_summary(p).get("env_kwargs", {}).items() if k != "bank_file"} for p in paths]
@@ -184,9 +199,15 @@ def default_sets(task: str, n_states: int | None = None, n_extrap: int | None = 
 
 
 # ---------------------------------------------------------------------------------- statistics
-def _matrix(episodes, name: str) -> np.ndarray:
-    """[seeds, states] of one episode field."""
-    return np.array([[e[name] for e in eps] for eps in episodes], dtype=float)
+def _matrix(episodes, name: str, replicas=None) -> np.ndarray:
+    """[seeds, states] of one episode field, averaged over the replicas when given
+    (``replicas[seed][r][state]``, the perturbed replicas beside the unperturbed ``episodes``)."""
+    M = np.array([[e[name] for e in eps] for eps in episodes], dtype=float)
+    if replicas:
+        R = np.array([[[e[name] for e in eps] for eps in reps] for reps in replicas], dtype=float)
+        if R.size:
+            M = (M + R.sum(axis=1)) / (1 + R.shape[1])
+    return M
 
 
 def _boot_idx(n_states: int, n_boot: int, seed: int) -> np.ndarray:
@@ -197,28 +218,35 @@ def _interval(vals) -> list:
     return [float(np.percentile(vals, 2.5)), float(np.percentile(vals, 97.5))]
 
 
-def summarize(episodes, n_boot: int = N_BOOT, seed: int = 0) -> dict:
-    """Statistics of one row on one set: ``episodes[seed][state]`` (the same states per seed)."""
-    H, S, steps = _matrix(episodes, "heat"), _matrix(episodes, "success"), _matrix(episodes, "steps")
+def summarize(episodes, n_boot: int = N_BOOT, seed: int = 0, replicas=None) -> dict:
+    """Statistics of one row on one set: ``episodes[seed][state]`` (the same states per seed),
+    each state's values averaged over its replicas first (``replicas[seed][r][state]``)."""
+    H, S, steps = (_matrix(episodes, k, replicas) for k in ("heat", "success", "steps"))
     idx = _boot_idx(H.shape[1], n_boot, seed)
     ci = lambda f, M: _interval(np.array([f(M[:, i]) for i in idx]))  # noqa: E731
     med = lambda M: float(np.median(M))  # noqa: E731
-    return {"n_states": int(H.shape[1]), "n_seeds": int(H.shape[0]),
-            "success_rate": float(S.mean()), "success_rate_ci": ci(np.mean, S),
-            "mean_heat": float(H.mean()), "mean_heat_ci": ci(np.mean, H),
-            "median_heat": med(H), "median_heat_ci": ci(med, H),
-            "mean_heat_success": float(H[S > 0].mean()) if (S > 0).any() else float("nan"),
-            "half_cycles": float(steps.mean()), "half_cycles_max": int(steps.max()),
-            "work": float(_matrix(episodes, "work").mean()),
-            "dissipation": float(_matrix(episodes, "dissipation").mean()),
-            "per_seed_mean_heat": H.mean(axis=1).tolist(), "per_seed_success_rate": S.mean(axis=1).tolist()}
+    out = {"n_states": int(H.shape[1]), "n_seeds": int(H.shape[0]),
+           "n_replicas": 1 + (len(replicas[0]) if replicas else 0),
+           "success_rate": float(S.mean()), "success_rate_ci": ci(np.mean, S),
+           "mean_heat": float(H.mean()), "mean_heat_ci": ci(np.mean, H),
+           "median_heat": med(H), "median_heat_ci": ci(med, H),
+           "mean_heat_success": float(H[S > 0].mean()) if (S > 0).any() else float("nan"),
+           "half_cycles": float(steps.mean()), "half_cycles_max": int(_matrix(episodes, "steps").max()),
+           "work": float(_matrix(episodes, "work", replicas).mean()),
+           "dissipation": float(_matrix(episodes, "dissipation", replicas).mean()),
+           "per_seed_mean_heat": H.mean(axis=1).tolist(), "per_seed_success_rate": S.mean(axis=1).tolist()}
+    if replicas:  # each replica's mean heat over seeds and states: the spread the arithmetic makes
+        per = [float(_matrix(episodes, "heat").mean())] + [float(np.mean([[e["heat"] for e in reps[r]] for reps in replicas]))
+                                                     for r in range(len(replicas[0]))]
+        out["per_replica_mean_heat"] = per
+    return out
 
 
-def paired_delta(eps, ref, n_boot: int = N_BOOT, seed: int = 1) -> dict:
+def paired_delta(eps, ref, n_boot: int = N_BOOT, seed: int = 1, reps=None, ref_reps=None) -> dict:
     """Relative difference of mean heat (row / ref - 1) and difference of success rate, with
     paired bootstrap CIs (states resampled jointly)."""
-    H, R = _matrix(eps, "heat").mean(axis=0), _matrix(ref, "heat").mean(axis=0)
-    S, Sr = _matrix(eps, "success").mean(axis=0), _matrix(ref, "success").mean(axis=0)
+    H, R = _matrix(eps, "heat", reps).mean(axis=0), _matrix(ref, "heat", ref_reps).mean(axis=0)
+    S, Sr = _matrix(eps, "success", reps).mean(axis=0), _matrix(ref, "success", ref_reps).mean(axis=0)
     idx = _boot_idx(H.size, n_boot, seed)
     return {"rel_mean_heat": float(H.mean() / R.mean() - 1.0),
             "rel_mean_heat_ci": _interval(H[idx].mean(axis=1) / R[idx].mean(axis=1) - 1.0),
@@ -226,18 +254,18 @@ def paired_delta(eps, ref, n_boot: int = N_BOOT, seed: int = 1) -> dict:
             "success_diff_ci": _interval(S[idx].mean(axis=1) - Sr[idx].mean(axis=1))}
 
 
-def gap_closed(eps, best, oracle, n_boot: int = N_BOOT, seed: int = 2) -> dict:
+def gap_closed(eps, best, oracle, n_boot: int = N_BOOT, seed: int = 2, reps=(None, None, None)) -> dict:
     """(H_bf - H) / (H_bf - H_or) of mean heats with a paired bootstrap CI; NaN when H_bf <= H_or."""
-    H, Hb, Ho = (_matrix(x, "heat").mean(axis=0) for x in (eps, best, oracle))
+    H, Hb, Ho = (_matrix(x, "heat", r).mean(axis=0) for x, r in zip((eps, best, oracle), reps))
     gap = Hb.mean() - Ho.mean()
     if not gap > 0:
         return {"gap_closed": float("nan"), "gap_closed_ci": [float("nan")] * 2, "gap": float(gap)}
     idx = _boot_idx(H.size, n_boot, seed)
     with np.errstate(divide="ignore", invalid="ignore"):
-        reps = (Hb[idx].mean(axis=1) - H[idx].mean(axis=1)) / (Hb[idx].mean(axis=1) - Ho[idx].mean(axis=1))
-    reps = reps[np.isfinite(reps)]
+        reps_ = (Hb[idx].mean(axis=1) - H[idx].mean(axis=1)) / (Hb[idx].mean(axis=1) - Ho[idx].mean(axis=1))
+    reps_ = reps_[np.isfinite(reps_)]
     return {"gap_closed": float((Hb.mean() - H.mean()) / gap),
-            "gap_closed_ci": _interval(reps) if reps.size else [float("nan")] * 2, "gap": float(gap)}
+            "gap_closed_ci": _interval(reps_) if reps_.size else [float("nan")] * 2, "gap": float(gap)}
 
 
 # ---------------------------------------------------------------------------------- evaluate
@@ -252,9 +280,11 @@ def reference_row(rows: list[dict], reference: str | None) -> tuple[dict, str]:
 def evaluate(task: str, specs: list[str], out: str | None = None, n_states: int | None = None,
              n_extrap: int | None = None, reference: str | None = None, trace_index: int = 0,
              use_cache: bool = True, progress: bool = False, plots: bool = True, n_boot: int = N_BOOT,
-             workers=None) -> dict:
+             workers=None, replicas: int = 1) -> dict:
     """Run every policy of ``specs`` on every set (module docstring); returns the result (also
-    written to ``out``)."""
+    written to ``out``). ``replicas`` R > 1: every (state, policy) also at R - 1 replicas with
+    perturbed actions (``baselines.rollout``), and every statistic on the per-state means over the
+    R replicas; the planner (a ceiling) runs once."""
     if not specs:
         raise ValueError("give at least one policy")
     for spec in specs:  # every spec checked before the first one is tuned or run
@@ -264,6 +294,8 @@ def evaluate(task: str, specs: list[str], out: str | None = None, n_states: int 
         if split_spec(reference)[1] not in {split_spec(s)[1] for s in specs}:
             raise ValueError(f"--reference {reference!r} is not one of the --policy specs")
     sets = default_sets(task, n_states, n_extrap)
+    if isinstance(replicas, bool) or not isinstance(replicas, int) or not 1 <= replicas <= 100:
+        raise ValueError(f"replicas must be an integer with 1 <= replicas <= 100, got {replicas!r}")
     if not 0 <= trace_index < sets["eval"]:
         raise ValueError(f"trace_index must index an evaluated eval entry (0..{sets['eval'] - 1}), got {trace_index}")
     t0 = time.perf_counter()
@@ -277,31 +309,40 @@ def evaluate(task: str, specs: list[str], out: str | None = None, n_states: int 
                 ch = B.per_state_bound(task, b, range(n), workers, use_cache, progress)
                 r["info"].setdefault("choice", {})[b] = ch
                 pols = [[{"policy": "fixed", "two_amp": a} for a in ch["two_amp"]]]
+            # the planner (a ceiling: it replans whenever the env leaves its simulation) runs once
+            R = 1 if r["kind"] == "ceiling" else replicas
             r["episodes"][b] = [[] for _ in pols]
+            r.setdefault("replicas", {})[b] = [[[] for _ in range(R - 1)] for _ in pols]
             for seed, ps in enumerate(pols):
                 slots += [r["episodes"][b][seed]] * n
                 requests += [(b, i, p, r["env_kwargs"]) for i, p in enumerate(ps)]
+                for k in range(1, R):
+                    slots += [r["replicas"][b][seed][k - 1]] * n
+                    requests += [(b, i, {**p, "replica": k, "noise": B.ACTION_NOISE}, r["env_kwargs"])
+                                 for i, p in enumerate(ps)]
     t1 = time.perf_counter()
     for slot, e in zip(slots, B.state_results("episode", task, requests, workers, use_cache, progress,
                                               f"evaluate {len(rows)} policies: {len(requests)} episodes ({task})")):
         slot.append(e)
     wall = time.perf_counter() - t1
     for r in rows:
-        r["summary"] = {b: summarize(r["episodes"][b], n_boot) for b in sets}
+        r["summary"] = {b: summarize(r["episodes"][b], n_boot, replicas=r["replicas"][b]) for b in sets}
     ref, why = reference_row(rows, reference)
     bf = next((r for r in rows if r["spec"] == "best-fixed"), None)
     orc = next((r for r in rows if r["spec"].split(":")[0] == "oracle"), None)
     for r in rows:
         r["vs_ref"] = None if r is ref or len(rows) < 2 else {
-            b: paired_delta(r["episodes"][b], ref["episodes"][b], n_boot) for b in sets}
+            b: paired_delta(r["episodes"][b], ref["episodes"][b], n_boot, reps=r["replicas"][b],
+                            ref_reps=ref["replicas"][b]) for b in sets}
         r["gap"] = None if bf is None or orc is None else {
-            b: gap_closed(r["episodes"][b], bf["episodes"][b], orc["episodes"][b], n_boot) for b in sets}
+            b: gap_closed(r["episodes"][b], bf["episodes"][b], orc["episodes"][b], n_boot,
+                          reps=(r["replicas"][b], bf["replicas"][b], orc["replicas"][b])) for b in sets}
     table = markdown_table(task, rows, sets, ref, why, n_boot)
     result = {"task": task, "env_id": task_spec(task).env_id, "sets": sets, "reference": ref["spec"],
               "reference_label": ref["label"], "wall_s": time.perf_counter() - t0, "episodes_wall_s": wall,
-              "table_markdown": table, "rows": [{k: r[k] for k in ("label", "spec", "kind", "info", "env_kwargs",
-                                                                   "policies", "summary", "vs_ref", "gap", "episodes")}
-                                                for r in rows]}
+              "replicas": replicas, "table_markdown": table,
+              "rows": [{k: r[k] for k in ("label", "spec", "kind", "info", "env_kwargs", "policies", "summary",
+                                          "vs_ref", "gap", "episodes", "replicas")} for r in rows]}
     if out:
         o = Path(out)
         o.mkdir(parents=True, exist_ok=True)
@@ -360,6 +401,11 @@ def markdown_table(task: str, rows: list[dict], sets: dict, ref: dict, why: str,
             "episode (×10⁻³), failures counted with the heat spent until their episode ended; CIs: bootstrap over "
             f"states ({n_boot} resamples); pooled rows average each state over seeds; work and dissipation per "
             "episode.")
+    R = max(r["summary"][next(iter(sets))].get("n_replicas", 1) for r in rows)
+    if R > 1:
+        foot += (f" Every (state, policy) at {R} replicas (one unperturbed, {R - 1} with action perturbations of "
+                 f"{B.ACTION_NOISE:g} of the action range, far below any physical scale), each state averaged over "
+                 "them before the statistics (the planner once).")
     if has_delta:
         foot += (f" Δ: relative difference of the mean heat to the reference row, {ref['label']} ({why}), "
                  "paired bootstrap.")

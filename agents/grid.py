@@ -51,6 +51,17 @@ GRID = (
     ("random_position", "ppo", "full"),
     ("random_unjam", "sac", "partial"),
 )
+#: The grid of the v1 ids (settled starts: the benchmark), with the tuned hyperparameter files
+#: (``slider-chain tune``) of agents/hyperparams/*_v1*.yml.
+GRID_V1 = (
+    ("random_unjam_v1", "sac", "full"),
+    ("random_position_v1", "sac", "full"),
+    ("random_unjam_v1", "sac", "partial"),
+    ("random_unjam_v1", "ppo_lstm", "partial"),
+    ("random_unjam_v1", "ppo", "full"),
+    ("random_position_v1", "ppo", "full"),
+)
+GRIDS = {"v0": GRID, "v1": GRID_V1}
 SEEDS = (1, 2, 3)
 #: The pairs experiment (``--pairs``): (task, algo, observation, training pairs), trained on the
 #: first n entries of the shipped train bank only (``subset_bank_file``).
@@ -172,10 +183,10 @@ def copy_model(run_dir: str | Path, models_dir: str | Path) -> Path:
 
 def run_grid(out: str, seeds=SEEDS, only=(), engine: str = "local", workers: int | None = 2,
              address: str | None = None, models: str | None = None, timesteps: int | None = None,
-             progress: bool | None = None, log=print, pairs: bool = False) -> dict:
-    """Run (or continue) every run of the grid not completed yet; returns the grid summary (also
-    written to ``<out>/grid.json``)."""
-    items = grid_items(out, seeds, only, timesteps, pairs=pairs)
+             progress: bool | None = None, log=print, pairs: bool = False, grid: str = "v0") -> dict:
+    """Run (or continue) every run of the grid (``GRIDS[grid]``) not completed yet; returns the
+    grid summary (also written to ``<out>/grid.json``)."""
+    items = grid_items(out, seeds, only, timesteps, GRIDS[grid], pairs=pairs)
     if not items:
         raise ValueError(f"no run of the grid matches --only {list(only)}")
     for it in items:  # the pairs experiment's bank files, made once here (deterministic subsets)
@@ -237,6 +248,8 @@ def register(sub) -> None:
     p.add_argument("--address", default=None, help="Ray cluster address (engine ray; default: a private instance)")
     p.add_argument("--models", default=None, help="copy each completed run's model files to this directory")
     p.add_argument("--timesteps", type=int, default=None, help="override every run's budget (pilots)")
+    p.add_argument("--grid", choices=tuple(GRIDS), default="v0",
+                   help="v0: the randomised v0 ids' grid; v1: the v1 ids' (settled starts, the benchmark)")
     p.add_argument("--pairs", action="store_true",
                    help="also the pairs experiment: SAC (full) on random_unjam trained on 512 training pairs only")
     p.add_argument("--list", action="store_true", help="print the status of every run and exit")
@@ -249,7 +262,7 @@ def _cmd(a) -> int:
     check_int("--workers", a.workers, 1, 4096)
     if a.timesteps is not None:
         check_int("--timesteps", a.timesteps, 1, 10**12)
-    items = grid_items(a.out, a.seeds, a.only, a.timesteps, pairs=a.pairs)
+    items = grid_items(a.out, a.seeds, a.only, a.timesteps, GRIDS[a.grid], pairs=a.pairs)
     if not items:
         raise ValueError(f"--only {a.only}: no run of the grid matches")
     if a.list:
@@ -263,7 +276,8 @@ def _cmd(a) -> int:
     check_output_dir("--out", a.out)
     if a.models:
         check_output_dir("--models", a.models)
-    s = run_grid(a.out, a.seeds, a.only, a.engine, a.workers, a.address, a.models, a.timesteps, pairs=a.pairs)
+    s = run_grid(a.out, a.seeds, a.only, a.engine, a.workers, a.address, a.models, a.timesteps, pairs=a.pairs,
+                 grid=a.grid)
     print(f"grid: {s['n_completed']}/{s['n_runs']} runs completed, {s['core_hours']:.2f} run-hours of wall time "
           f"(one core each), {s['cpu_core_hours']:.2f} CPU core-hours in all; wrote {a.out}/grid.json")
     if s["failed"]:

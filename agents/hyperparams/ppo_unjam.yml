@@ -5,7 +5,7 @@
 # heat is a cliff in 2A (a swing just too small needs a second swing, +70 % heat), so a wide
 # Gaussian pushes the mean far above the cliff: with -2 (sigma ~ 1.4e-3 in 2A) seed 1 sat
 # at heat 0.0094-0.0097 on the eval bank from 5k to 50k steps (~7 % above the best fixed 2A);
-# with -3.5 the same budget reached 0.00908 (0.7 % above it; measured 2026-12-13, seed 1).
+# with -3.5 the same budget reached 0.00908 (0.7 % above it; seed 1).
 SliderChain-v0:
   n_envs: 16
   n_timesteps: !!float 5e4

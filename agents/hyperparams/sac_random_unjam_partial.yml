@@ -1,8 +1,8 @@
 # SAC on SliderChainRandom-v0, partial observation (no context, no tensions: the env's history of
-# the last H = 8 jumps, theta / A_max, phase, progress), otherwise as sac_random_unjam.yml. Not
-# one of the issue's named partial-observation agents (PPO with history, RecurrentPPO): added
-# because SAC is the algorithm that learns the full-observation map here, and PPO's partial runs
-# settle on one safe swing; it shows what an off-policy learner makes of the same inputs.
+# the last H = 8 jumps, theta / A_max, phase, progress), otherwise as sac_random_unjam.yml. Beside
+# the PPO-with-history and RecurrentPPO partial-observation agents: SAC is the algorithm that
+# learns the full-observation map here, and PPO's partial runs settle on one safe swing; it shows
+# what an off-policy learner makes of the same inputs.
 SliderChainRandom-v0:
   n_envs: 8
   n_timesteps: !!float 1e5
