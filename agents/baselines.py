@@ -129,7 +129,9 @@ for _t in ("unjam", "position"):
     # 1.1-1.6 x 2A*)
     GRIDS[("box", _t)] = replace(GRIDS[("box", _t)], planner={"scan": 12, "fine": 0, "bisect": 12})
     GRIDS[("box-settled", _t)] = replace(GRIDS[("box", _t)], planner={},
-                                         ladder_first=_steps(0.0110, 5e-4, 15) if _t == "unjam" else _steps(0.004, 1e-3, 13))
+                                         ladder_first=_steps(0.0110, 5e-4, 15) if _t == "unjam" else _steps(0.004, 1e-3, 13),
+                                         # position episodes cost ~3x unjam's: the supervised fit on 1024 entries
+                                         n_supervised=2048 if _t == "unjam" else 1024)
 
 
 def grids_of(task: str) -> SearchGrids:

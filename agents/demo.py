@@ -7,6 +7,10 @@
 
 Everything goes under ``--out`` (default ``demo_out``); rerunning resumes the reproduction's
 store and trains the short agent again.
+
+Progress: each phase starts with a line ``demo: phase k/3: ...`` on stderr; within a phase, a bar
+on a terminal, and one-line records (count, rate, ETA) at least every 30 s when stderr is not a
+terminal (``make demo > log 2>&1``; ``slider_env.parallel.progress_bar``).
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ DEMO_EVAL_STATES = 64
 
 def run_demo(out="demo_out", timesteps: int = DEMO_TIMESTEPS, eval_states: int = DEMO_EVAL_STATES,
              skip_reproduction: bool = False) -> dict:
+    from slider_env.parallel import log_line
     from slider_env.reproduce import run_reproduction
 
     from .config import Args
@@ -35,14 +40,17 @@ def run_demo(out="demo_out", timesteps: int = DEMO_TIMESTEPS, eval_states: int =
     t0 = time.perf_counter()
     report = None
     if not skip_reproduction:
+        log_line(f"demo: phase 1/3: quick reproduction of the paper's figures 2-11 into {out / 'reproduction'}")
         report = run_reproduction("quick", out_dir=out / "reproduction", command=f"slider-chain demo --out {out}")
     t1 = time.perf_counter()
     run_dir = out / "agents" / "ppo_unjam_demo"
+    log_line(f"demo: phase 2/3: PPO training on the unjam task, {int(timesteps)} steps, into {run_dir}")
     train(Args(algo="ppo", task="unjam", total_timesteps=int(timesteps), seed=1, out=str(run_dir), eval_freq=0,
-               checkpoint_freq=0, progress_bar=False, force=True))
+               checkpoint_freq=0, progress_bar=True, force=True))
     t2 = time.perf_counter()
+    log_line(f"demo: phase 3/3: evaluation of PPO, fixed 2A = 0.011 and eq. 11 on {int(eval_states)} held-out states")
     res = evaluate("unjam", ["fixed:0.011", "eq11", f"PPO ({timesteps} steps)={run_dir / 'model.zip'}"],
-                   out=str(out / "agents"), n_states=int(eval_states), reference="fixed:0.011")
+                   out=str(out / "agents"), n_states=int(eval_states), reference="fixed:0.011", progress=True)
     t3 = time.perf_counter()
     summary = (f"# slider-chain demo\n\n- reproduction: {report} ({(t1 - t0) / 60:.1f} min)\n"
                f"- PPO training, {timesteps} steps: {(t2 - t1) / 60:.1f} min\n"

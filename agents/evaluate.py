@@ -399,8 +399,9 @@ def markdown_table(task: str, rows: list[dict], sets: dict, ref: dict, why: str,
     desc = ", ".join(f"{SET_TITLES.get(b, b)} = {n} entries of the {b!r} bank" for b, n in sets.items())
     foot = (f"Task {task!r} ({task_spec(task).env_id}): {desc}, in fixed order; heat = sum of swings |Δθ| per "
             "episode (×10⁻³), failures counted with the heat spent until their episode ended; CIs: bootstrap over "
-            f"states ({n_boot} resamples); pooled rows average each state over seeds; work and dissipation per "
-            "episode.")
+            f"states ({n_boot} resamples); work and dissipation per episode.")
+    if any(r["summary"][b]["n_seeds"] > 1 for r in rows for b in sets):
+        foot += " Rows of several seeds average each state over their seeds first."
     R = max(r["summary"][next(iter(sets))].get("n_replicas", 1) for r in rows)
     if R > 1:
         foot += (f" Every (state, policy) at {R} replicas (one unperturbed, {R - 1} with action perturbations of "
@@ -452,12 +453,14 @@ def plot_results(task: str, rows: list[dict], sets: dict, index: int, out: Path)
     fig.savefig(out / f"{task}_heat.png", dpi=120)
     plt.close(fig)
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 6.5), sharex=True)
+    w = 0.6 / max(len(rows), 1)  # each policy's markers side by side within a half-cycle: all visible
     for i, r in enumerate(rows):
         e = r["episodes"]["eval"][0][index]
-        t = np.arange(1, e["steps"] + 1)
-        a1.step(t, 1e3 * np.array(e["two_amp"]), where="mid", marker="o", ms=3, color=f"C{i % 10}",
-                label=f"{r['label']} ({_h(e['heat'])}e-3)")
-        a2.plot(np.r_[0, t], np.r_[0.0, e["x"]], marker="o", ms=3, color=f"C{i % 10}")
+        n = min(e["steps"], 12)  # the first 12 half-cycles
+        t = np.arange(1, n + 1) + (i - (len(rows) - 1) / 2) * w
+        kw = dict(marker="o", ms=4, color=f"C{i % 10}", ls="-" if n > 1 else "none")
+        a1.plot(t, 1e3 * np.array(e["two_amp"][:n]), label=f"{r['label']} ({_h(e['heat'])}e-3)", **kw)
+        a2.plot(t, e["x"][:n], **kw)
     dec = B.ObservationDecoder.for_task(task)
     if dec.task == "position":
         a2.axhspan(dec.target_distance - dec.delta, dec.target_distance + dec.delta, color="0.85", label="window")
@@ -466,7 +469,8 @@ def plot_results(task: str, rows: list[dict], sets: dict, index: int, out: Path)
     a1.set_ylabel("2A of the half-cycle (×10⁻³)")
     a2.set_ylabel("centre-of-mass displacement x")
     a2.set_xlabel("half-cycle")
-    a1.set_title(f"{task}: eval entry {index}, one episode per policy (heat in the legend)")
+    a1.set_title(f"{task}: eval entry {index}, one episode per policy (first 12 half-cycles; heat in the legend)")
+    a2.set_xticks(range(1, 1 + min(12, max(r["episodes"]["eval"][0][index]["steps"] for r in rows))))
     a1.legend(fontsize=6)
     a2.legend(fontsize=7)
     fig.tight_layout()

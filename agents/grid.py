@@ -51,15 +51,13 @@ GRID = (
     ("random_position", "ppo", "full"),
     ("random_unjam", "sac", "partial"),
 )
-#: The grid of the v1 ids (settled starts: the benchmark), with the tuned hyperparameter files
-#: (``slider-chain tune``) of agents/hyperparams/*_v1*.yml.
+#: The grid of the v1 ids (settled starts: the benchmark), hyperparameters from
+#: agents/hyperparams/*_v1*.yml (SAC's tuned with ``slider-chain tune``), about 1.5 CPU core-hours.
 GRID_V1 = (
     ("random_unjam_v1", "sac", "full"),
     ("random_position_v1", "sac", "full"),
-    ("random_unjam_v1", "sac", "partial"),
+    ("random_unjam_v1", "ppo", "partial"),
     ("random_unjam_v1", "ppo_lstm", "partial"),
-    ("random_unjam_v1", "ppo", "full"),
-    ("random_position_v1", "ppo", "full"),
 )
 GRIDS = {"v0": GRID, "v1": GRID_V1}
 SEEDS = (1, 2, 3)

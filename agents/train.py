@@ -51,6 +51,7 @@ import json
 import os
 import platform
 import shutil
+import sys
 import time
 import zipfile
 from dataclasses import asdict
@@ -257,6 +258,33 @@ class CurveCallback(BaseCallback):
                  heat=np.array(h["heat"]), success=np.array(h["success"]))
 
 
+class ProgressLogCallback(BaseCallback):
+    """One-line progress records of the training for a log file, where SB3's own progress bar
+    (tqdm + rich, drawn for a terminal) writes nothing useful: ``label: 12000/20000 steps (60 %),
+    85 steps/s, ETA 1.6 min, elapsed 2.4 min`` every ``interval`` seconds (``LOG_INTERVAL``:
+    30) and a last record at the end (``slider_env.parallel.LogProgress``)."""
+
+    def __init__(self, label: str, total: int, done: int = 0, interval: float | None = None):
+        super().__init__()
+        self.label, self.total, self.done, self.interval = label, int(total), int(done), interval
+        self.bar = None
+
+    def _on_training_start(self) -> None:
+        from slider_env.parallel import LogProgress
+
+        self.bar = LogProgress(self.total, self.label, "steps", interval=self.interval, initial=self.done,
+                               final=True)
+
+    def _on_step(self) -> bool:
+        if self.bar is not None:
+            self.bar.update(self.num_timesteps - self.bar.n)
+        return True
+
+    def _on_training_end(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
 class ResumeCallback(BaseCallback):
     """Saves the whole learning state in ``<out>/resume`` every ``freq`` steps, at rollout starts:
     model.zip (with optimiser), vecnormalize.pkl, replay_buffer.pkl (off-policy), state.json
@@ -421,11 +449,18 @@ def train(args: Args) -> dict:
             callbacks.append(CheckpointCallback(max(args.checkpoint_freq // num_envs, 1), str(out / "checkpoints"),
                                                 name_prefix=f"{args.algo}_{args.task}", save_vecnormalize=True))
 
+    # progress: SB3's bar on a terminal, one-line records in a log (appended last: callbacks[0]
+    # is read below)
+    log_progress = args.progress_bar and not sys.stderr.isatty()
+    if log_progress:
+        callbacks.append(ProgressLogCallback(f"training {args.algo.upper()} {args.task}", total, done_steps))
+
     # -- learn
     t0 = time.perf_counter()
     if total > done_steps:
         model.learn(total_timesteps=total - done_steps, callback=CallbackList(callbacks),
-                    progress_bar=args.progress_bar, tb_log_name=f"{args.algo}_{args.task}_s{args.seed}",
+                    progress_bar=args.progress_bar and not log_progress,
+                    tb_log_name=f"{args.algo}_{args.task}_s{args.seed}",
                     reset_num_timesteps=ckpt is None)
     wall = time.perf_counter() - t0
     stopped = resume_cb is not None and resume_cb.stopping

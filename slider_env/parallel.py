@@ -37,9 +37,12 @@ process as each item finishes (completion order, failures included as ``ItemErro
 for checkpointing or logging, e.g. of a resumable grid of training runs. Ctrl-C stops the
 workers at once.
 
-Progress: a tqdm bar over the items (rate and time left), shown by default when stderr is a
-terminal (``progress=True`` forces it, refreshing every 30 s when stderr is not a terminal, as
-in a log file; ``False`` hides it).
+Progress (``progress_bar``): on a terminal, a tqdm bar over the items (rate and time left);
+when stderr is not a terminal (a log file, a pipe), one-line records ``LogProgress`` instead,
+at least every ``LOG_INTERVAL`` (30) seconds while the work runs, each with the count, the rate
+and the time left (``desc: 12/40 chunks (30 %), 0.85 chunks/s, ETA 33 s, elapsed 14 s``), and a
+last one when the work ends. ``progress=None`` (default) shows either; ``progress=True`` also
+writes the last record of a short run (under ``LOG_INTERVAL``) to a log; ``False`` hides both.
 
     >>> from slider_env.parallel import parallel_map
     >>> parallel_map(abs, [-3, 2, -1], workers=1)
@@ -48,9 +51,12 @@ in a log file; ``False`` hides it).
 
 from __future__ import annotations
 
+import math
 import multiprocessing as mp
 import os
 import sys
+import threading
+import time
 import traceback
 from dataclasses import dataclass
 
@@ -135,15 +141,174 @@ def _in_bootstrap() -> bool:
     return bool(getattr(mp.current_process(), "_inheriting", False))
 
 
-def progress_bar(total, progress, desc, unit):
-    """The tqdm bar of this module: shown when ``progress`` (None: when stderr is a terminal),
-    refreshed every 0.5 s on a terminal and every 30 s otherwise (a log file)."""
+#: Seconds between two progress records when stderr is not a terminal (``LogProgress``).
+LOG_INTERVAL = 30.0
+#: When the last progress record (or ``log_line``) was written by this process: any running
+#: ``LogProgress`` writes one ``interval`` after it (besides its own every ``interval``), so
+#: phases that follow one another leave no longer silence in a log than one interval.
+_LAST_LINE = [time.monotonic()]
+_WRITE_LOCK = threading.Lock()
+
+
+def log_line(msg: str) -> None:
+    """Write one line to stderr (flushed) and count it as a progress record (``LogProgress``)."""
+    with _WRITE_LOCK:
+        sys.stderr.write(msg.rstrip("\n") + "\n")
+        sys.stderr.flush()
+        _LAST_LINE[0] = time.monotonic()
+
+
+def format_duration(s: float) -> str:
+    """'45 s', '1.6 min', '2.3 h'."""
+    if not math.isfinite(s):
+        return "?"
+    if s < 10:
+        return f"{s:.1f} s"
+    if s < 90:
+        return f"{s:.0f} s"
+    if s < 5400:
+        return f"{s / 60:.1f} min"
+    return f"{s / 3600:.1f} h"
+
+
+def _count(x, scale: bool) -> str:
+    x = int(x)
+    if not scale or abs(x) < 10_000:
+        return f"{x:,}"
+    for div, suf in ((1e9, "G"), (1e6, "M"), (1e3, "k")):
+        if abs(x) >= div:
+            return f"{x / div:.3g}{suf}"
+    return str(x)  # pragma: no cover
+
+
+def _rate(r: float, unit: str) -> str:
+    if r >= 10_000:
+        return f"{_count(r, True)} {unit}/s"
+    if r >= 1 or r == 0:
+        return f"{r:.3g} {unit}/s"
+    if r * 60 >= 1:
+        return f"{r * 60:.3g} {unit}/min"
+    return f"{r * 3600:.3g} {unit}/h"
+
+
+class LogProgress:
+    """Progress as one-line records for a log file: ``tqdm``'s ``update``, ``set_postfix_str``
+    and ``close`` (and ``n``), printing ``desc: n/total unit (pct), rate, ETA, elapsed``.
+
+    A record is written every ``interval`` seconds, by ``update`` or, when no update comes (one
+    long item), by a heartbeat thread, and also when no line at all was written in the process
+    for ``interval`` seconds (``_LAST_LINE``): a running phase writes a line at least every
+    ``interval`` seconds (unless a C call holds the GIL that long). ``close`` writes a
+    last record when an earlier one was written or ``final`` is set. The rate is that of this
+    session (``initial`` units were done before it and count towards ``n`` only)."""
+
+    def __init__(self, total, desc: str, unit: str, interval: float | None = None, initial: int = 0,
+                 unit_scale: bool = False, final: bool = False):
+        self.total = None if total is None else int(total)
+        self.desc, self.unit, self.unit_scale, self.final = desc, unit, bool(unit_scale), bool(final)
+        self.interval = float(LOG_INTERVAL if interval is None else interval)
+        self.n = self.initial = int(initial)
+        self.postfix = ""
+        self.records = 0
+        self.t0 = time.monotonic()
+        self._last = self.t0
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._closed = False
+        self._thread = threading.Thread(target=self._beat, name=f"progress {desc}", daemon=True)
+        self._thread.start()
+
+    # the part of tqdm's interface the package uses
+    def update(self, n=1) -> None:
+        with self._lock:
+            self.n += int(n)
+            due = self._due()
+        if due:
+            self._record()
+
+    def set_postfix_str(self, s="", refresh=False) -> None:
+        with self._lock:
+            self.postfix = str(s)
+
+    def refresh(self) -> None:
+        self._record()
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        self._stop.set()
+        if self._thread is not threading.current_thread():
+            self._thread.join(timeout=5.0)
+        if self.records or self.final:
+            self._record(last=True)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False
+
+    # records
+    def _due(self) -> bool:
+        now = time.monotonic()
+        return now - self._last >= self.interval or now - _LAST_LINE[0] >= self.interval
+
+    def _beat(self) -> None:
+        tick = max(min(self.interval / 10.0, 1.0), 0.01)
+        while not self._stop.wait(tick):
+            with self._lock:
+                due = self._due()
+            if due and not self._stop.is_set():
+                self._record()
+
+    def line(self, last: bool = False) -> str:
+        """The record's text (without the newline)."""
+        with self._lock:
+            n, post = self.n, self.postfix
+        el = time.monotonic() - self.t0
+        done = n - self.initial
+        c = lambda x: _count(x, self.unit_scale)  # noqa: E731
+        head = f"{self.desc}: {c(n)}/{c(self.total)} {self.unit}" if self.total else f"{self.desc}: {c(n)} {self.unit}"
+        if self.total:
+            head += f" ({100.0 * n / self.total:.0f} %)"
+        rate = done / el if el > 0 else 0.0
+        if last:
+            parts = [f"done in {format_duration(el)}"] + ([_rate(rate, self.unit)] if done > 0 else [])
+        elif done > 0:
+            parts = [_rate(rate, self.unit)]
+            if self.total:
+                parts.append(f"ETA {format_duration(max(self.total - n, 0) / rate)}")
+            parts.append(f"elapsed {format_duration(el)}")
+        else:
+            parts = [f"elapsed {format_duration(el)}, none done yet"]
+        return head + ", " + ", ".join(parts) + (f"; {post}" if post else "")
+
+    def _record(self, last: bool = False) -> None:
+        text = self.line(last)
+        with self._lock:
+            self._last = time.monotonic()
+            self.records += 1
+        log_line(text)
+
+
+def progress_bar(total, progress, desc, unit, *, initial: int = 0, unit_scale: bool = False,
+                 interval: float | None = None):
+    """The progress display of this package: shown when ``progress`` (None: always, False:
+    never); on a terminal a tqdm bar (refreshed every 0.5 s), otherwise (a log file, a pipe) a
+    ``LogProgress`` writing one-line records every ``interval`` (default ``LOG_INTERVAL``)
+    seconds. ``progress=True`` also writes the last record of a run shorter than that."""
     from tqdm import tqdm
 
     tty = sys.stderr.isatty()
-    show = tty if progress is None else bool(progress)
-    return tqdm(total=total, desc=desc, unit=unit, disable=not show, dynamic_ncols=True,
-                mininterval=0.5 if tty else 30.0, smoothing=0.1, file=sys.stderr)
+    if progress is not None and not progress:
+        return tqdm(total=total, disable=True)
+    if not tty:
+        return LogProgress(total, desc, unit, interval=interval, initial=initial, unit_scale=unit_scale,
+                           final=bool(progress))
+    return tqdm(total=total, initial=initial, desc=desc, unit=unit, unit_scale=unit_scale, dynamic_ncols=True,
+                mininterval=0.5, smoothing=0.1, file=sys.stderr)
 
 
 # ---------------------------------------------------------------------------- engines
@@ -289,7 +454,8 @@ def parallel_map(fn, items, *, engine: str = "local", workers: int | None = None
         workers: processes (local; default the CPU count, at most one per item; 1 = in this
             process) or Ray tasks in flight (default: all items).
         address: Ray cluster address (engine "ray" only); None starts a private local instance.
-        progress: tqdm bar over the items (default: when stderr is a terminal).
+        progress: progress over the items (``progress_bar``; default: a tqdm bar on a
+            terminal, one-line records every ``LOG_INTERVAL`` s otherwise; False: none).
         desc, unit: the bar's label and unit.
         errors: "raise" (``ParallelMapError`` after every item has finished) or "return"
             (``ItemError`` objects in place of the failed items' results).
@@ -371,4 +537,4 @@ def _imap(fn, items, engine, workers, address, window, progress, total, desc, un
         bar.close()
 
 
-__all__ = ["parallel_map", "parallel_imap", "progress_bar", "ItemError", "ParallelMapError", "ENGINES"]
+__all__ = ["parallel_map", "parallel_imap", "progress_bar", "LogProgress", "log_line", "ItemError", "ParallelMapError", "ENGINES"]

@@ -20,7 +20,11 @@ from ..params import ChainParams
 from .plan import FIG4_A, FIG4_B, FIG6_AMPS, FIG7_AMPS
 
 PAPER = ChainParams()
-CAPTION = "N = 30, l0 = 10^3, mu_d = 0.5, mu_s = 0.6, tan(alpha) = 0.25"
+#: Labels in matplotlib's mathtext: the paper's symbols rendered, not spelt out.
+TWO_A = r"$2A_\theta$"
+CAPTION = r"$N = 30$, $\ell_0 = 10^3$, $\mu_d = 0.5$, $\mu_s = 0.6$, $\tan\alpha = 0.25$"
+CAPTION_1011 = (r"$N = 30$, $\ell_0 = 10^3$, $\mu_d = 0.5$, $\tan\alpha = 0.25$, $\mu_s$ as labelled; "
+                r"(b) $\mu_s = 0.6$, $N \ell_0 = 3 \times 10^4$")
 
 
 @dataclass
@@ -71,23 +75,42 @@ def _fmt_ci(x, ci, digits=3):
     return f"{x:.{digits}g} [{f(lo)}, {f(hi)}]"
 
 
+def _solver_legend(label: str) -> str:
+    """The plot's form of ``_solver_label``: "Verlet, $\\Delta t$ = 0.005"."""
+    return label.replace("Verlet dt=", r"Verlet, $\Delta t$ = ")
+
+
 def _solver_label(spec):
     p = spec.params
     return "exact" if p.solver == "exact" else f"Verlet dt={p.dt:g}"
 
 
+def _amplitudes(k: int) -> str:
+    return f"{k} amplitude" + ("" if k == 1 else "s")
+
+
 def _tau_verdict(fits) -> str:
     """Verdict on tau_cut ~ 205: CIs open to infinity (a pure power law not rejected) carry no
-    evidence either way and are counted apart."""
-    ok = sum(1 for f in fits if math.isfinite(f.tau_cut_ci[1]) and f.tau_cut_ci[0] <= 205 <= f.tau_cut_ci[1])
-    open_ = sum(1 for f in fits if not math.isfinite(f.tau_cut_ci[1]))
-    bad = len(fits) - ok - open_
+    evidence either way and are counted apart, as are fits without a CI (NaN: not measured)."""
+    def kind(f):
+        lo, hi = f.tau_cut_ci
+        if math.isnan(lo) or math.isnan(hi):
+            return "nan"
+        if not math.isfinite(hi):
+            return "open"
+        return "ok" if lo <= 205 <= hi else "bad"
+
+    kinds = [kind(f) for f in fits]
+    ok, bad, open_, nan = (kinds.count(k) for k in ("ok", "bad", "open", "nan"))
     finite = [f.tau_cut for f in fits if math.isfinite(f.tau_cut)]
     span = f"; finite estimates {min(finite):.3g} ... {max(finite):.3g}" if finite else ""
-    counts = (f"205 inside a bounded CI at {ok}, outside at {bad}, CI unbounded (pure power law "
-              f"not rejected) at {open_} of {len(fits)} amplitudes{span}")
+    parts = [f"205 inside a bounded CI at {_amplitudes(ok)}", f"outside it at {bad}",
+             f"CI unbounded (pure power law not rejected) at {open_}"]
+    if nan:
+        parts.append(f"no CI (not measured) at {nan}")
+    counts = ", ".join(parts) + f"; {_amplitudes(len(fits))} in all{span}"
     if ok and not bad:
-        head = "agrees" if not open_ else "agrees where bounded"
+        head = "agrees" if not (open_ or nan) else "agrees where bounded"
     elif bad and not ok:
         head = "differs"
     elif bad:
@@ -95,6 +118,51 @@ def _tau_verdict(fits) -> str:
     else:
         head = "not measured"
     return f"{head}: {counts}"
+
+
+def _finite(*xs) -> bool:
+    """Every statistic a number (a NaN or None means: not measured)."""
+    return all(x is not None and math.isfinite(float(x)) for x in xs)
+
+
+def _g(x, spec: str = ".2g") -> str:
+    """A statistic in the table; NaN (too few data to compute it) as "not measured"."""
+    return format(x, spec) if _finite(x) else "not measured"
+
+
+def _min_p(ps) -> tuple[float, int]:
+    """(the smallest finite p-value, NaN if none; how many are NaN: not measured)."""
+    finite = [float(p) for p in ps if _finite(p)]
+    return (min(finite) if finite else float("nan")), len(ps) - len(finite)
+
+
+def _gof_verdict(ps, agree: str, differ: str, detail: str = "") -> str:
+    """Goodness of fit over amplitudes at the 0.1 % level: "agrees" if every measured p-value
+    passes, "differs" with the smallest, "not measured" when no p-value could be computed;
+    amplitudes without a p-value are counted in the verdict."""
+    pmin, n_nan = _min_p(ps)
+    if not _finite(pmin):
+        return "not measured (too few periods for the binned test at every amplitude)"
+    head = agree if pmin > 0.001 else f"{differ} (min p = {pmin:.2g}){detail}"
+    if n_nan:
+        head += f"; not measured at {_amplitudes(n_nan)} of {len(ps)} (too few periods for the binned test)"
+    return head
+
+
+def _rho_verdict(rho, negative: bool) -> str:
+    """Spearman trend: |rho| > 0.5 in the expected direction; NaN (a constant series) is "not
+    measured"."""
+    if not _finite(rho):
+        return "not measured (Spearman rho undefined)"
+    return "agrees" if (rho < -0.5 if negative else rho > 0.5) else "differs"
+
+
+def _ks_verdict(p, n_ref: int, n: int, what: str = "the creep jumps") -> str:
+    """Two-sample KS verdict at the 1 % level; a NaN p-value (too few values to test) is "not
+    measured", never "agrees"."""
+    if not _finite(p):
+        return f"not measured (too few of {what} for the KS test: {n} vs {n_ref} in the reference run)"
+    return f"agrees (KS p >= 0.01 on {what})" if p >= 0.01 else f"differs (KS p < 0.01 on {what})"
 
 
 def _point_lengths(runs) -> str:
@@ -126,19 +194,20 @@ def fig_2(runs, load, out_dir):
                 continue
             r = load(spec)
             t = np.arange(1, len(r) + 1) / 2.0
-            ax.plot(t, r.xg - r.xg[0] + r.jump[0], lw=1, label=_solver_label(spec))
+            ax.plot(t, r.xg - r.xg[0] + r.jump[0], lw=1, label=_solver_legend(_solver_label(spec)))
             # batch means (10 batches): creep near 2A* is intermittent, so the naive
             # std/sqrt(n) underestimates the error of the mean many times over
             means[_solver_label(spec)] = (r.jump.mean(), A.batch_means_se(r.jump, n_batches=10), len(r))
         ax.set_xlabel(r"$t$ (thermal cycles)")
         ax.set_ylabel(r"$\tilde x_g(t) - \tilde x_g(0)$")
-        ax.set_title(f"2A = {a} (2A* = {PAPER.two_amp_critical:.6f})")
+        ax.set_title(f"{TWO_A} = {a} ($2A^*$ = {PAPER.two_amp_critical:.6f})")
         ax.legend(fontsize=7)
         vals = "; ".join(f"{k}: {m:.3g} +- {s:.2g} ({n} hc)" for k, (m, s, n) in means.items())
         vals += " (+- batch-means SE, 10 batches)"
         spread = max(m for m, _, _ in means.values()) - min(m for m, _, _ in means.values())
         se = math.sqrt(sum(s**2 for _, s, _ in means.values()))
-        verdict = ("agrees: trajectories differ (chaos), mean creep consistent across dt"
+        verdict = ("not measured (no batch-means error)" if not _finite(spread, se) else
+                   "agrees: trajectories differ (chaos), mean creep consistent across dt"
                    if spread <= 3 * se + 0.05 else f"differs: mean creep spread {spread:.3g} > 3 SE "
                    f"(batch-means SE, combined {se:.2g})")
         rows.append(Row(f"fig. 2, 2A = {a}: mean creep per half-cycle by solver", "chaotic, slow creep near 2A*; "
@@ -158,11 +227,11 @@ def fig_3(runs, load, out_dir):
     for label, (j, spec) in data.items():
         h, _ = np.histogram(j, bins=edges, density=True)
         ax.plot(0.5 * (edges[1:] + edges[:-1]), np.where(h > 0, h, np.nan), "o-", ms=3, lw=0.8,
-                label=f"{label} ({len(j)} hc)")
+                label=f"{_solver_legend(label)} ({len(j)} hc)")
     ax.set_yscale("log")
     ax.set_xlabel(r"$\tilde s_g$")
     ax.set_ylabel(r"$P(\tilde s_g)$")
-    ax.set_title("2A = 0.0073")
+    ax.set_title(f"{TWO_A} = 0.0073")
     ax.legend(fontsize=7)
     rows = []
     ref_label = "exact"
@@ -174,12 +243,13 @@ def fig_3(runs, load, out_dir):
         creep_ref, creep = ref[np.abs(ref) >= 0.7], j[np.abs(j) >= 0.7]
         rf = (np.mean(np.abs(ref) < 0.7), np.mean(np.abs(j) < 0.7))
         ks_c = stats.ks_2samp(creep_ref, creep).pvalue if creep_ref.size > 5 and creep.size > 5 else float("nan")
-        verdict = ("agrees (KS p >= 0.01 on the creep jumps)" if not (ks_c < 0.01)
-                   else "differs (KS p < 0.01 on the creep jumps)")
+        verdict = _ks_verdict(ks_c, creep_ref.size, creep.size)
+        ks_c_text = (f"{ks_c:.2g}" if _finite(ks_c) else
+                     f"not measured ({creep.size} creep jumps vs {creep_ref.size}; the test needs more than 5 each)")
         rows.append(Row(f"fig. 3: jump distribution, {label} vs exact",
                         "same distribution for dt = 5e-3, 1e-3, 1e-4",
                         f"rest fraction {rf[1]:.3f} vs {rf[0]:.3f}; KS p (all jumps) {ks.pvalue:.2g}, "
-                        f"KS p (|s| >= 0.7) {ks_c:.2g}",
+                        f"KS p (|s| >= 0.7) {ks_c_text}",
                         _len(spec), verdict + "; all-jump KS assumes independence, which the long "
                         "quiescent periods violate"))
     return FigureResult(3, "Jump-size distribution at 2A = 0.0073 for several time steps",
@@ -200,8 +270,8 @@ def fig_4(runs, load, out_dir):
     axes[0].set_yscale("log")
     axes[0].set_xlabel(r"$\tilde s_g$")
     axes[0].set_ylabel(r"$P(\tilde s_g)$")
-    axes[0].set_title("(a) 2A = 0.007 ... 0.013")
-    axes[0].legend(fontsize=6, ncol=2)
+    axes[0].set_title(f"(a) {TWO_A} = 0.007 ... 0.013")
+    axes[0].legend(fontsize=6, ncol=2, title=TWO_A, title_fontsize=7)
     stats_b = []
     for a in FIG4_B:
         r = load(runs[f"b 2A={a}"])
@@ -210,8 +280,8 @@ def fig_4(runs, load, out_dir):
         stats_b.append((a, r.jump.mean(), r.jump.std(ddof=1), np.mean(np.abs(r.jump) < 0.7), runs[f"b 2A={a}"]))
     axes[1].set_yscale("log")
     axes[1].set_xlabel(r"$\tilde s_g$")
-    axes[1].set_title("(b) 2A = 0.0071 ... 0.008")
-    axes[1].legend(fontsize=6, ncol=2)
+    axes[1].set_title(f"(b) {TWO_A} = 0.0071 ... 0.008")
+    axes[1].legend(fontsize=6, ncol=2, title=TWO_A, title_fontsize=7)
     far = [s for s in stats_a if s[0] >= 0.009]
     dev = [abs(m / PAPER.eq11_creep(a) - 1) for a, m, _, _, _ in far]
     rows.append(Row("fig. 4a: 2A >= 0.009, single peak, mean vs eq. 11",
@@ -261,13 +331,13 @@ def fig_5(runs, load, out_dir):
     axes[0].set_yscale("log")
     axes[0].set_xlabel("creep-period duration $t$ (half-cycles)")
     axes[0].set_ylabel(r"$P(T \geq t)$")
-    axes[0].legend(fontsize=6, ncol=2)
+    axes[0].legend(fontsize=6, ncol=2, title=TWO_A, title_fontsize=7)
     amps = sorted(fits)
     if amps:
         axes[1].errorbar(amps, [fits[a][0].mean for a in amps],
                          yerr=np.array([[fits[a][0].mean - fits[a][0].mean_ci[0], fits[a][0].mean_ci[1] - fits[a][0].mean]
                                         for a in amps]).T, fmt="o-")
-    axes[1].set_xlabel(r"$2A_\theta$")
+    axes[1].set_xlabel(TWO_A)
     _amplitude_axis(axes[1])
     axes[1].set_yscale("log")  # it spans two decades between 0.0073 and 0.0079
     axes[1].set_ylabel("mean survival time of creep (half-cycles)")
@@ -296,25 +366,23 @@ def fig_5(runs, load, out_dir):
         spec = fits[amps[0]][2]
         rows.append(Row("fig. 5: creep durations exponential (geometric MLE, binned chi2 p-values)",
                         "exponential for every A",
-                        ", ".join(f"{a}: p={g:.2g}, KS D={k:.3f} (n={fits[a][1].complete.size})"
+                        ", ".join(f"{a}: p={_g(g)}, KS D={k:.3f} (n={fits[a][1].complete.size})"
                                   for a, g, k in zip(amps, gofs, kss)),
-                        _len(spec), "agrees" if np.nanmin(gofs) > 0.001 else
-                        f"differs at some amplitudes (min p = {np.nanmin(gofs):.2g}), by at most "
-                        f"{max(kss):.3f} in the CDF (KS distance)"))
+                        _len(spec), _gof_verdict(gofs, "agrees", "differs at some amplitudes",
+                                                 f", by at most {max(kss):.3f} in the CDF (KS distance)")))
         if tail:
             rows.append(Row("fig. 5: creep durations t >= 2 geometric; P(t = 1) against the geometric law",
                             "exponential for every A",
-                            ", ".join(f"{a}: p(t >= 2) = {p2:.2g}, P(1) obs/geometric = {one:.2f}"
+                            ", ".join(f"{a}: p(t >= 2) = {_g(p2)}, P(1) obs/geometric = {one:.2f}"
                                       for a, p2, one in tail), _len(spec),
-                            ("agrees for t >= 2" if np.nanmin([p for _, p, _ in tail]) > 0.001 else
-                             f"differs for t >= 2 too (min p = {np.nanmin([p for _, p, _ in tail]):.2g})")
+                            _gof_verdict([p for _, p, _ in tail], "agrees for t >= 2", "differs for t >= 2 too")
                             + f"; one-half-cycle creep periods {min(o for *_, o in tail):.2f}"
                               f"-{max(o for *_, o in tail):.2f} x the geometric law"))
         rows.append(Row("fig. 5 inset: mean survival time of creep vs 2A",
                         "grows with 2A",
                         ", ".join(f"{a}: {_fmt_ci(fits[a][0].mean, fits[a][0].mean_ci)}" for a in amps)
-                        + f"; Spearman rho = {rho.statistic:.2f}", _len(spec),
-                        "agrees" if rho.statistic > 0.5 else "differs"))
+                        + f"; Spearman rho = {_g(rho.statistic, '.2f')}", _len(spec),
+                        _rho_verdict(rho.statistic, negative=False)))
     else:
         rows.append(Row("fig. 5", "exponential; mean survival grows with 2A", "too few creep periods",
                         "-", "not measured (run too short)"))
@@ -355,14 +423,14 @@ def fig_6(runs, load, out_dir):
     axes[0].set_xlabel("quiescent-period duration $t$ (half-cycles)")
     axes[0].set_ylabel(r"$P(t)$")
     axes[0].set_ylim(dens_min / 10, 2.0)
-    axes[0].legend(fontsize=6, ncol=2)
+    axes[0].legend(fontsize=6, ncol=2, title=TWO_A, title_fontsize=7)
     amps = sorted(fits)
     rows = []
     if amps:
         b = [fits[a][0].b for a in amps]
         bci = np.array([fits[a][0].b_ci for a in amps])
         axes[1].errorbar(amps, b, yerr=np.abs(bci.T - np.array(b)), fmt="o-")
-        axes[1].set_xlabel(r"$2A_\theta$")
+        axes[1].set_xlabel(TWO_A)
         _amplitude_axis(axes[1])
         axes[1].set_ylabel(r"exponent $b$ of $t^b e^{-t/\tau_{cut}}$")
         spec = fits[amps[0]][2]
@@ -374,8 +442,8 @@ def fig_6(runs, load, out_dir):
         rho = stats.spearmanr(amps, b) if len(amps) >= 3 else None
         rows.append(Row("fig. 6 inset: exponent b vs 2A", "b decreases as 2A grows",
                         ", ".join(f"{a}: {_fmt_ci(fits[a][0].b, fits[a][0].b_ci)}" for a in amps)
-                        + (f"; Spearman rho = {rho.statistic:.2f}" if rho else ""), _len(spec),
-                        ("agrees" if rho.statistic < -0.5 else "differs") if rho else "not measured"))
+                        + (f"; Spearman rho = {_g(rho.statistic, '.2f')}" if rho else ""), _len(spec),
+                        _rho_verdict(rho.statistic, negative=True) if rho else "not measured (fewer than 3 amplitudes)"))
         eo = []
         for a in amps:
             f, dur, spec = fits[a]
@@ -412,7 +480,7 @@ def fig_7(runs, load, out_dir):
             if mask.any():
                 ax.plot(np.tile(i, (mask.sum(), 1)).ravel(), r.springs[mask].ravel(), ".", ms=0.8, color=color)
         ax.set_xlabel("spring $i$")
-        ax.set_title(f"2A = {a}")
+        ax.set_title(f"{TWO_A} = {a}")
         ks = A.key_sliders(r.xg, r.springs, r.theta)
         bs = A.branch_slopes(r.springs, r.theta, PAPER.mu_d, PAPER.tan_alpha)
         rows.append(Row(f"fig. 7, 2A = {a}: key sliders (from the data)", "8 (after dilation), 23 (after contraction)",
@@ -459,7 +527,7 @@ def fig_8(runs, load, out_dir):
             ax.set_xscale("log")
         ax.set_xlabel(f"age inside the {kind} period (half-cycles)")
         ax.set_ylabel(r"$\Delta \tilde l_m$")
-        ax.set_title(f"({'a' if kind == 'quiescent' else 'b'}) {kind}, 2A = 0.0074")
+        ax.set_title(f"({'a' if kind == 'quiescent' else 'b'}) {kind}, {TWO_A} = 0.0074")
         if prof.count[0] >= 5 and prof.count[9] >= 5:
             d = prof.mean[9] - prof.mean[0]
             se = math.hypot(prof.sem[9], prof.sem[0])
@@ -476,7 +544,10 @@ def fig_8(runs, load, out_dir):
             rows.append(Row(f"fig. 8 ({kind})", "-", "too few periods reach age 10", _len(spec), "not measured"))
     q, c = rise.get("quiescent"), rise.get("creep")
     if q and rows and rows[0].verdict == "":
-        rows[0].verdict = "agrees" if q[0] > 3 * q[1] else "differs"
+        rows[0].verdict = ("not measured (no standard error)" if not _finite(*q[:2]) else
+                           "agrees" if q[0] > 3 * q[1] else "differs")
+    if c and rows[-1].verdict == "" and not _finite(*c[:2]):
+        rows[-1].verdict = "not measured (no standard error)"
     if c and rows[-1].verdict == "":
         grows = c[0] > 3 * c[1] and (not q or c[0] > q[0] / 3)
         rows[-1].verdict = "differs (grows)" if grows else ("agrees" + (f" (rise {c[0] / q[0]:.0%} of the quiescent one)" if q else ""))
@@ -501,12 +572,13 @@ def fig_9(runs, load, out_dir):
                         "positive correlation",
                         f"Pearson r = {_fmt_ci(c.pearson_r, c.pearson_ci, 2)}, p = {c.pearson_p:.2g}; "
                         f"Spearman {c.spearman_rho:.2f} (n = {c.n})", _len(spec),
+                        "not measured (Pearson r undefined)" if not _finite(c.pearson_r, c.pearson_p) else
                         "agrees" if c.pearson_r > 0 and c.pearson_p < 0.01 else "differs"))
     except (ValueError, AttributeError) as e:
         rows.append(Row("fig. 9", "positive correlation", f"not measured: {e}", _len(spec), "not measured"))
     ax.set_xlabel(r"$\Delta \tilde l_m$ at the end of the quiescent period")
     ax.set_ylabel(r"first jump $\tilde s_g$ of the creep period")
-    ax.set_title("2A = 0.0076")
+    ax.set_title(f"{TWO_A} = 0.0076")
     return FigureResult(9, "First jump of a creep period vs Delta l_m", _save(fig, out_dir, 9, CAPTION), rows)
 
 
@@ -532,11 +604,11 @@ def fig_10(runs, load, out_dir):
     for g, items in sorted(mus.items(), key=lambda t: float(t[0])):
         a = [t[0] for t in items]
         v = [t[1].jump.mean() for t in items]
-        axes[0].plot(a, v, "o-", ms=3, lw=0.8, label=f"mu_s = {g}")
+        axes[0].plot(a, v, "o-", ms=3, lw=0.8, label=f"$\\mu_s$ = {g}")
     amps = np.linspace(PAPER.two_amp_critical, max(t[0] for it in mus.values() for t in it), 10)
     axes[0].plot(amps, [PAPER.eq11_creep(x) for x in amps], "k-", lw=1, label="eq. 11")
-    axes[0].set_xlabel(r"$2A_\theta$")
-    axes[0].tick_params(axis="x", labelrotation=30)
+    axes[0].set_xlabel(TWO_A)
+    _amplitude_axis(axes[0])
     axes[0].set_ylabel(r"$\langle \tilde v_g \rangle$ (per half-cycle)")
     axes[0].legend(fontsize=6)
     below = []
@@ -549,11 +621,12 @@ def fig_10(runs, load, out_dir):
         p = items[0][2].params
         a = [t[0] / p.two_amp_critical for t in items]
         v = [t[1].jump.mean() / p.eq11_slope / p.two_amp_critical for t in items]
-        axes[1].plot(a, v, "o-", ms=3, lw=0.8, label=f"N = {g}, l0 = {p.l0:g}")
-    xx = np.linspace(1, 1.3, 5)
+        axes[1].plot(a, v, "o-", ms=3, lw=0.8, label=f"$N$ = {g}, $\\ell_0$ = {p.l0:g}")
+    rel_max = max((t[0] / t[2].params.two_amp_critical for it in ns.values() for t in it), default=1.3)
+    xx = np.linspace(1, max(1.3, rel_max), 5)
     axes[1].plot(xx, xx - 1, "k-", lw=1, label="eq. 11")
-    axes[1].set_xlabel(r"$2A_\theta / 2A^*$")
-    axes[1].set_ylabel(r"$\langle \tilde v_g \rangle / (\ell_0 \frac{N}{2}\frac{\tan\alpha}{\mu_d} 2A^*)$")
+    axes[1].set_xlabel(TWO_A + r" / $2A^*$")
+    axes[1].set_ylabel(r"$\langle \tilde v_g \rangle \,/\, (\ell_0 N \tan\alpha \; 2A^* / 2\mu_d)$")
     axes[1].legend(fontsize=6)
     if below:
         rows.append(Row("fig. 10a: <v_g> near and below 2A* (eq. 11 predicts 0 below 2A*)",
@@ -562,15 +635,72 @@ def fig_10(runs, load, out_dir):
                         _point_lengths(runs), "agrees" if any(v > 0.05 for _, a, v in below
                                                                        if a >= 0.0071) else "differs"))
     return FigureResult(10, "Mean creep per half-cycle vs 2A", _save(fig, out_dir, 10,
-                        "N = 30, l0 = 10^3, mu_d = 0.5, tan(alpha) = 0.25, mu_s as labelled; (b) mu_s = 0.6, N l0 = 3 10^4"), rows)
+                        CAPTION_1011), rows)
 
 
-def _peak(a, m2):
-    a, m2 = np.asarray(a), np.asarray(m2)
+@dataclass(frozen=True)
+class Peak:
+    """The largest value of a curve on its grid, and the span of the grid points above half of
+    it. ``at_edge``: the largest value is at the grid's first or last point, so the peak may
+    lie beyond the grid; ``lo_cut`` / ``hi_cut``: the span reaches the grid's first / last point,
+    so the range above half maximum may extend beyond it (its width is a lower bound)."""
+
+    at: float
+    height: float
+    lo: float
+    hi: float
+    at_edge: bool
+    lo_cut: bool
+    hi_cut: bool
+
+    @property
+    def cut(self) -> bool:
+        return self.lo_cut or self.hi_cut
+
+    def describe(self, digits: int = 4) -> str:
+        f = lambda v: f"{v:.{digits}g}"  # noqa: E731
+        edge = " (at the grid's edge: the peak may lie beyond)" if self.at_edge else ""
+        lo = f"<= {f(self.lo)}" if self.lo_cut else f(self.lo)
+        hi = f">= {f(self.hi)}" if self.hi_cut else f(self.hi)
+        return f"peak {f(self.at)}{edge}, range [{lo}, {hi}]"
+
+
+def _peak(a, m2) -> Peak | None:
+    """The ``Peak`` of m2 over the grid a (sorted); None when no value is finite."""
+    a, m2 = np.asarray(a, dtype=float), np.asarray(m2, dtype=float)
+    ok = np.isfinite(m2)
+    if not ok.any():
+        return None
+    a, m2 = a[ok], m2[ok]
     i = int(np.argmax(m2))
-    half = m2[i] / 2
-    above = a[m2 >= half]
-    return a[i], m2[i], (above.min(), above.max())
+    above = a[m2 >= m2[i] / 2]
+    return Peak(float(a[i]), float(m2[i]), float(above.min()), float(above.max()),
+                at_edge=i in (0, len(a) - 1), lo_cut=bool(above.min() == a[0]), hi_cut=bool(above.max() == a[-1]))
+
+
+def _range_verdict(peaks: dict, increasing: bool, name: str) -> str:
+    """Verdict on "the range above half maximum narrows" from ``peaks`` (group value -> Peak or
+    None), ordered by the group value: widths must not decrease (``increasing``) or not increase
+    along it. Only ranges inside the grid are compared (a range cut by the grid's edge has a
+    width that is a lower bound); peaks at the grid's edge are named."""
+    keys = sorted(k for k, p in peaks.items() if p is not None)
+    inside = [k for k in keys if not peaks[k].cut]
+    cut = [k for k in keys if peaks[k].cut]
+    edge = [k for k in keys if peaks[k].at_edge]
+    names = lambda ks: ", ".join(f"{name}={k}" for k in ks)  # noqa: E731
+    if len(inside) < 2:
+        head = ("not measured: " + (f"the range above half maximum reaches the grid's edge at {names(cut)}"
+                                    if cut else "fewer than two curves")
+                + (f"; only {names(inside)} has it inside the grid" if inside else ""))
+    else:
+        d = np.diff([peaks[k].hi - peaks[k].lo for k in inside])
+        ok = np.all(d >= 0) if increasing else np.all(d <= 0)
+        head = "agrees" if ok else "partly (not monotone at this resolution of the 2A grid)"
+        if cut:
+            head += f" for {names(inside)}, whose range lies inside the grid (at {names(cut)} it reaches the grid's edge)"
+    if edge:
+        head += f"; peak at the grid's edge (the peak may lie beyond) at {names(edge)}"
+    return head
 
 
 def fig_11(runs, load, out_dir):
@@ -582,11 +712,10 @@ def fig_11(runs, load, out_dir):
     for g, items in sorted(mus.items(), key=lambda t: float(t[0])):
         a = [t[0] for t in items]
         m2 = [A.central_second_moment(t[1].jump) for t in items]
-        axes[0].plot(a, np.array(m2) / (float(g) - PAPER.mu_d), "o-", ms=3, lw=0.8, label=f"mu_s = {g}")
-        pk = _peak(a, m2)
-        widths[float(g)] = pk
-    axes[0].set_xlabel(r"$2A_\theta$")
-    axes[0].tick_params(axis="x", labelrotation=30)
+        axes[0].plot(a, np.array(m2) / (float(g) - PAPER.mu_d), "o-", ms=3, lw=0.8, label=f"$\\mu_s$ = {g}")
+        widths[float(g)] = _peak(a, m2)
+    axes[0].set_xlabel(TWO_A)
+    _amplitude_axis(axes[0])
     axes[0].set_ylabel(r"$\sigma^2(\tilde s_g) / (\mu_s - \mu_d)$")
     axes[0].legend(fontsize=6)
     ns = _scan(runs, load, "N=")
@@ -595,34 +724,25 @@ def fig_11(runs, load, out_dir):
         p = items[0][2].params
         a = [t[0] / p.two_amp_critical for t in items]
         m2 = [A.central_second_moment(t[1].jump) / (p.n_sliders * p.l0) for t in items]
-        axes[1].plot(a, m2, "o-", ms=3, lw=0.8, label=f"N = {g}")
+        axes[1].plot(a, m2, "o-", ms=3, lw=0.8, label=f"$N$ = {g}")
         nwidth[int(g)] = _peak(a, m2)
-    axes[1].set_xlabel(r"$2A_\theta / 2A^*$")
+    axes[1].set_xlabel(TWO_A + r" / $2A^*$")
     axes[1].set_ylabel(r"$\sigma^2(\tilde s_g) / (N \ell_0)$")
     axes[1].legend(fontsize=6)
     if widths:
         ms = sorted(widths)
         rows.append(Row("fig. 11a: peak of the jump variance (2A at the peak; range above half maximum)",
                         "peak in the intermittent range; range narrows as mu_s - mu_d falls",
-                        ", ".join(f"mu_s={m}: peak {widths[m][0]:.4g}, range [{widths[m][2][0]:.4g}, {widths[m][2][1]:.4g}]" for m in ms),
-                        _point_lengths(runs),
-                        _trend_verdict([widths[m][2][1] - widths[m][2][0] for m in ms], increasing=True)))
+                        ", ".join(f"mu_s={m}: " + (widths[m].describe(4) if widths[m] else "not measured") for m in ms),
+                        _point_lengths(runs), _range_verdict(widths, increasing=True, name="mu_s")))
     if nwidth:
         nn = sorted(nwidth)
         rows.append(Row("fig. 11b: variance peak vs N (2A/2A* at the peak; range above half maximum)",
                         "range narrows as N grows",
-                        ", ".join(f"N={n}: peak {nwidth[n][0]:.3g}, range [{nwidth[n][2][0]:.3g}, {nwidth[n][2][1]:.3g}]" for n in nn),
-                        _point_lengths(runs), _trend_verdict([nwidth[n][2][1] - nwidth[n][2][0] for n in nn], increasing=False)))
+                        ", ".join(f"N={n}: " + (nwidth[n].describe(3) if nwidth[n] else "not measured") for n in nn),
+                        _point_lengths(runs), _range_verdict(nwidth, increasing=False, name="N")))
     return FigureResult(11, "Second moment (variance) of the jump distribution", _save(fig, out_dir, 11,
-                        "N = 30, l0 = 10^3, mu_d = 0.5, tan(alpha) = 0.25, mu_s as labelled; (b) mu_s = 0.6, N l0 = 3 10^4"), rows)
-
-
-def _trend_verdict(w, increasing):
-    if len(w) < 2:
-        return "not measured"
-    d = np.diff(w)
-    ok = np.all(d >= 0) if increasing else np.all(d <= 0)
-    return ("agrees" if ok else "partly (not monotone at this resolution of the 2A grid)")
+                        CAPTION_1011), rows)
 
 
 FIGURE_FUNCTIONS = {2: fig_2, 3: fig_3, 4: fig_4, 5: fig_5, 6: fig_6, 7: fig_7, 8: fig_8, 9: fig_9,

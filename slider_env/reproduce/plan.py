@@ -13,6 +13,9 @@ Lengths (half-cycles recorded after the warm-up), and why:
   rearrangements scale like 1/(mu_s - mu_d)), 4e3 for N = 60 and 1e3 for N = 120 (the cost per
   half-cycle grows about tenfold per doubling of N at equal distance from 2A*).
 * figs. 2-3 run the Verlet solver at the paper's three time steps (1e-4 at --full only).
+* figs. 10-11 (--quick): 2A/2A* up to 1.4 for the N scan, so that the quick runs' variance peak
+  (near 1.25 at their lengths) lies inside the grid; a peak or a range above half maximum at
+  the grid's edge is reported as such (``figures._range_verdict``), in either mode.
 """
 
 from __future__ import annotations
@@ -132,7 +135,7 @@ def build_plan(mode: str = "quick", figures=FIGURES) -> Plan:
                 n_list, rel = FIG10_N, np.round(np.arange(0.93, 1.31, 0.03), 3)
             else:
                 mus_list, amps = (0.55, 0.6, 0.8), (0.0068, 0.0072, 0.0076, 0.008, 0.0088)
-                n_list, rel = (30, 60), (0.95, 1.02, 1.1, 1.25)
+                n_list, rel = (30, 60), (0.95, 1.02, 1.1, 1.25, 1.4)
             for mus in mus_list:
                 p = BASE.replace(mu_s=mus)
                 n = (5000 if mus < 0.52 else 10_000) if full else 300

@@ -7,12 +7,13 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from ..parallel import progress_bar
 from ..sweep.engines import run_sweep
 from ..sweep.grid import Sweep
 from ..sweep.store import SweepStore, load_run
 from .figures import FIGURE_FUNCTIONS
 from .plan import FIGURES, build_plan
-from .report import write_report
+from .report import StoreBefore, write_report
 
 
 @dataclass(frozen=True)
@@ -45,6 +46,22 @@ def figure_status(plan, store) -> tuple[list[int], list[Pending]]:
     return ready, pending
 
 
+def store_before(store_path, runs) -> StoreBefore | None:
+    """How many of ``runs`` the store at ``store_path`` holds complete, begun, or not at all
+    (None if it exists but cannot be read: the simulation's repair may still mend it)."""
+    done = {}
+    if (Path(store_path) / "zarr.json").is_file():
+        try:
+            with SweepStore(store_path, mode="r") as st:
+                done = {i.run_id: i.done for i in st.runs()}
+        except Exception:  # noqa: BLE001 - a damaged store: run_sweep repairs it, the header says less
+            return None
+    have = [done.get(s.run_id, 0) for s in runs]
+    complete = sum(h >= s.total for h, s in zip(have, runs))
+    partial = sum(0 < h < s.total for h, s in zip(have, runs))
+    return StoreBefore(complete, partial, len(runs) - complete - partial)
+
+
 def run_reproduction(mode: str = "quick", figures=FIGURES, out_dir="reproduction",
                      engine: str = "local", address=None, workers=None, progress=None,
                      command: str | None = None, simulate: bool = True):
@@ -53,6 +70,8 @@ def run_reproduction(mode: str = "quick", figures=FIGURES, out_dir="reproduction
     With ``simulate=False`` nothing is simulated: the figures whose runs are complete in the
     store are drawn, and the others are listed in REPRODUCTION.md as pending with their
     progress (for a long ``--full`` reproduction that is still under way, or was stopped).
+    ``progress``: the simulation's and the drawing's progress (None: a bar on a terminal,
+    one-line records every 30 s otherwise, labelled ``reproduce --MODE: ...``; False: none).
     """
     from ..checks import check_output_dir
 
@@ -65,10 +84,12 @@ def run_reproduction(mode: str = "quick", figures=FIGURES, out_dir="reproduction
                          "run the reproduction without --draw-only first")
     check_output_dir("--out", out)  # before any simulation: figures and the report go there
     runs = plan.all_runs()
+    label = f"reproduce --{mode}"
     t0 = time.perf_counter()
+    before = store_before(store_path, runs) if simulate else None
     if simulate:
         run_sweep(Sweep(tuple(runs)), store_path, engine=engine, address=address, workers=workers,
-                  progress=progress)
+                  progress=progress, desc=f"{label}: figure runs")
     cache = {}
     # Reading checks the store: figure_status the structure of every run (IntegrityError if a
     # run's metadata is unreadable or a committed chunk is missing), load_run every chunk it
@@ -81,8 +102,16 @@ def run_reproduction(mode: str = "quick", figures=FIGURES, out_dir="reproduction
             return cache[spec.run_id]
 
         ready, pending = figure_status(plan, st)
-        results = [FIGURE_FUNCTIONS[f](plan.runs[f], load, out) for f in ready]
+        results = []
+        bar = progress_bar(len(ready), progress, f"{label}: analysing and drawing figures", "figures")
+        try:
+            for f in ready:
+                bar.set_postfix_str(f"fig. {f}")
+                results.append(FIGURE_FUNCTIONS[f](plan.runs[f], load, out))
+                bar.update(1)
+        finally:
+            bar.close()
     wall = time.perf_counter() - t0
     cmd = command or "slider-chain reproduce " + " ".join(sys.argv[2:])
     return write_report(out, results, mode, wall, cmd, len(runs), sum(r.total for r in runs),
-                        pending=pending, simulated=simulate)
+                        pending=pending, simulated=simulate, before=before)

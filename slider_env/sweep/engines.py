@@ -16,7 +16,8 @@ spring lengths and the chain state at its end) to the driver: through a bounded
 ``multiprocessing`` queue for the pool, as the streamed results of a Ray generator task for
 Ray. The driver is the only process that writes the store: it commits each segment as it
 arrives (see ``store`` for the protocol) and advances a progress bar over the whole sweep
-(half-cycles done, half-cycles per second, time left; runs complete in the postfix). So the
+(half-cycles done, half-cycles per second, time left; runs complete in the postfix; one-line
+records every 30 s instead when stderr is not a terminal: ``parallel.progress_bar``). So the
 store only has to live on the driver's disk, even on a cluster, zarr's one-writer-per-group
 rule holds trivially, and workers orphaned by a killed driver cannot write anything (pool
 workers also die with the driver: ``PR_SET_PDEATHSIG`` on Linux, and they check their parent
@@ -181,7 +182,9 @@ def _ray_task(spec_dict: dict, done: int, state):
 class _Driver:
     """Commits incoming segments and keeps the progress bar and the report."""
 
-    def __init__(self, writers, report: SweepReport, progress, on_commit):
+    def __init__(self, writers, report: SweepReport, progress, on_commit, desc: str = "sweep"):
+        from ..parallel import progress_bar
+
         self.writers = {w.run_id: w for w in writers}
         self.report = report
         self.on_commit = on_commit
@@ -189,11 +192,8 @@ class _Driver:
         total = sum(w.total for w in writers)
         initial = sum(w.done for w in writers)
         self.n_complete = sum(w.complete for w in writers)
-        show = (sys.stderr.isatty() if progress is None else bool(progress))
-        from tqdm import tqdm
-
-        self.bar = tqdm(total=total, initial=initial, unit="hc", unit_scale=True, desc="sweep",
-                        disable=not show, dynamic_ncols=True, smoothing=0.05, mininterval=0.5)
+        # a tqdm bar on a terminal, one-line records every 30 s in a log (parallel.progress_bar)
+        self.bar = progress_bar(total, progress, desc, "hc", initial=initial, unit_scale=True)
         self._postfix()
 
     def _postfix(self):
@@ -329,7 +329,7 @@ def _check_workers(workers):
 
 def run_sweep(sweep, store, engine: str = "local", address: str | None = None,
               workers: int | None = None, progress: bool | None = None,
-              on_commit=None) -> SweepReport:
+              on_commit=None, desc: str = "sweep") -> SweepReport:
     """Run every incomplete run of ``sweep`` (a ``Sweep``, or one ``RunSpec``) into ``store``.
 
     Args:
@@ -340,8 +340,10 @@ def run_sweep(sweep, store, engine: str = "local", address: str | None = None,
         address: Ray cluster address (engine "ray" only); None starts a private local instance.
         workers: processes (local; default: CPU count, at most one per run; 1 = in this
             process), or the most Ray tasks in flight (default: all runs).
-        progress: show the progress bar (default: when stderr is a terminal).
+        progress: show the progress (default: a bar on a terminal, one-line records every
+            30 s when stderr is not a terminal, as in a log file; False: none).
         on_commit: called as on_commit(run_id, done, total) after each committed segment.
+        desc: the progress display's label (what runs, e.g. "reproduce --quick: figure runs").
 
     Returns a ``SweepReport``; raises ``SweepError`` (after finishing the other runs) if any
     run failed.
@@ -363,7 +365,7 @@ def run_sweep(sweep, store, engine: str = "local", address: str | None = None,
         todo = [w for w in writers if not w.complete]
         report = SweepReport(store=str(st.path), engine=engine, run_ids=[w.run_id for w in writers],
                              skipped=[w.run_id for w in writers if w.complete])
-        driver = _Driver(writers, report, progress, on_commit)
+        driver = _Driver(writers, report, progress, on_commit, desc)
         try:
             if todo:
                 if engine == "ray":
@@ -404,7 +406,7 @@ def run_to_store(store, params=None, two_amp: float = 0.0074, half_cycles: int =
     with SweepStore(store, mode="a") as st:
         w = st.prepare(spec)
         report = SweepReport(store=str(st.path), engine="inprocess", run_ids=[w.run_id])
-        driver = _Driver([w], report, progress, None)
+        driver = _Driver([w], report, progress, None, "run_to_store")
         try:
             for seg in iter_segments(w.spec, w.done, w.resume_state()):
                 driver.segment(seg)
