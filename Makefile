@@ -5,17 +5,17 @@ PIP    := $(PY) -m pip
 STAMP  := $(VENV)/.installed
 OUT    ?= demo_out
 
-.PHONY: setup demo test test-slow bench profile reproduce-full reproduce-report agents-train agents-evaluate agents-random-train agents-random-evaluate clean-cache clean
+.PHONY: setup demo test test-slow bench profile reproduce-full reproduce-report agents-train agents-evaluate agents-random-train agents-random-evaluate agents-v1-train agents-v1-evaluate clean-cache clean
 
 setup: $(STAMP)
 
 # torch first, pinned, so that no dependency pulls a multi-GB CUDA build; then the project
-# with every extra, all versions pinned by constraints.txt.
+# with every extra (and rl-zoo3, whose test runs it as a client), all versions pinned by constraints.txt.
 $(STAMP): pyproject.toml constraints.txt
 	python3 -m venv $(VENV)
 	$(PIP) install -q --upgrade pip
 	$(PIP) install -q torch==2.13.0
-	$(PIP) install -q -c constraints.txt -e ".[all]"
+	$(PIP) install -q -c constraints.txt -e ".[all,zoo]"
 	touch $(STAMP)
 
 # The main job: a quick reproduction of the paper (figures + REPRODUCTION.md) and a short
@@ -107,6 +107,31 @@ agents-random-evaluate: setup
 	  --policy per-state --policy planner
 	$(VENV)/bin/slider-chain evaluate --task random_unjam --curves "agents/models/random_unjam_*" --out agents/results
 	$(VENV)/bin/slider-chain evaluate --task random_position --curves "agents/models/random_position_*" --out agents/results
+
+# The v1 benchmark (settled starts): the v1 grid (SAC full on both tasks, PPO and RecurrentPPO on
+# the partial view of unjam; 3 seeds; agents/hyperparams/*_v1*.yml), resumable as above.
+agents-v1-train: setup
+	NUMBA_NUM_THREADS=1 $(VENV)/bin/slider-chain train-grid --grid v1 --out runs/v1 --workers 2 --engine $(ENGINE) \
+	  $(if $(ADDRESS),--address $(ADDRESS)) --models agents/models
+
+# The v1 tables (agents/results/random_*_v1_table.md): every baseline (the supervised one and the
+# ladder included), the model-based agent, the learned rows (3 seeds pooled), the bound and the
+# ceiling, each (state, policy) at 3 replicas with perturbed actions; the leak report; the curves.
+agents-v1-evaluate: setup
+	NUMBA_NUM_THREADS=1 $(VENV)/bin/slider-chain evaluate --task random_unjam_v1 --out agents/results --workers 2 --replicas 3 \
+	  --policy best-fixed --policy oracle --policy eq11 --policy probe --policy ladder --policy supervised --policy model \
+	  --policy "SAC full=agents/models/random_unjam_v1_sac_full_s*/model.zip" \
+	  --policy "PPO partial=agents/models/random_unjam_v1_ppo_partial_s*/model.zip" \
+	  --policy "RecurrentPPO partial=agents/models/random_unjam_v1_ppo_lstm_partial_s*/model.zip" \
+	  --policy per-state --policy planner
+	NUMBA_NUM_THREADS=1 $(VENV)/bin/slider-chain evaluate --task random_position_v1 --out agents/results --workers 2 --replicas 3 \
+	  --policy best-fixed --policy oracle --policy eq11 --policy probe --policy supervised --policy model \
+	  --policy "SAC full=agents/models/random_position_v1_sac_full_s*/model.zip" \
+	  --policy per-state --policy planner
+	$(VENV)/bin/slider-chain leak --task random_unjam --task random_unjam_v1 --task random_position_v1 --amplitude \
+	  --workers 2 --out agents/results
+	$(VENV)/bin/slider-chain evaluate --task random_unjam_v1 --curves "agents/models/random_unjam_v1_*" --out agents/results
+	$(VENV)/bin/slider-chain evaluate --task random_position_v1 --curves "agents/models/random_position_v1_*" --out agents/results
 
 # This documentation site (mkdocs-material + mkdocstrings; docs/, mkdocs.yml) into site/
 # (git-ignored), built strictly: a warning is an error. `.venv/bin/mkdocs serve` previews it.

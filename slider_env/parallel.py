@@ -103,6 +103,12 @@ def _call(fn, item):
 
 
 def _init_worker(parent_pid: int) -> None:
+    die_with_parent(parent_pid)
+
+
+def die_with_parent(parent_pid: int) -> None:
+    """In a worker process: be killed when the driver ``parent_pid`` dies, whatever kills it
+    (``PR_SET_PDEATHSIG`` on Linux), and exit at once if it is gone already."""
     if sys.platform.startswith("linux"):
         try:  # die with the driver, whatever kills it
             import ctypes

@@ -36,13 +36,13 @@ from __future__ import annotations
 
 import os
 import queue as queue_mod
-import sys
 import time
 from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..parallel import die_with_parent, progress_bar
 from .grid import DEFAULT_CHUNK, RunSpec, Sweep
 from .store import RunInfo, SweepStore, _state_vector, next_segment
 
@@ -131,16 +131,7 @@ def _init_pool_worker(q, stop, parent_pid):
     # A worker that stops (Ctrl-C, driver gone) must not wait at exit for its unsent segments
     # to be flushed into a queue that nobody reads any more.
     q.cancel_join_thread()
-    if sys.platform.startswith("linux"):
-        try:  # die with the driver, whatever kills it
-            import ctypes
-            import signal
-
-            ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL), 0, 0, 0)  # PR_SET_PDEATHSIG
-        except Exception:  # pragma: no cover
-            pass
-    if os.getppid() != parent_pid:  # the driver died before prctl took effect
-        os._exit(1)
+    die_with_parent(parent_pid)
 
 
 def _send(msg) -> None:
@@ -183,8 +174,6 @@ class _Driver:
     """Commits incoming segments and keeps the progress bar and the report."""
 
     def __init__(self, writers, report: SweepReport, progress, on_commit, desc: str = "sweep"):
-        from ..parallel import progress_bar
-
         self.writers = {w.run_id: w for w in writers}
         self.report = report
         self.on_commit = on_commit
