@@ -52,12 +52,13 @@ GRID = (
     ("random_unjam", "sac", "partial"),
 )
 #: The grid of the v1 ids (settled starts: the benchmark), hyperparameters from
-#: agents/hyperparams/*_v1*.yml (SAC's tuned with ``slider-chain tune``), about 1.5 CPU core-hours.
+#: agents/hyperparams/*_v1*.yml (SAC's tuned with ``slider-chain tune``), about 1.3 CPU
+#: core-hours. The partial view of v1 is the same for every episode at reset, so its agent is PPO
+#: on the jump history (a stacked view); RecurrentPPO, -61 % of the gap on v0, is not in the grid.
 GRID_V1 = (
     ("random_unjam_v1", "sac", "full"),
     ("random_position_v1", "sac", "full"),
     ("random_unjam_v1", "ppo", "partial"),
-    ("random_unjam_v1", "ppo_lstm", "partial"),
 )
 GRIDS = {"v0": GRID, "v1": GRID_V1}
 SEEDS = (1, 2, 3)
