@@ -95,7 +95,7 @@ def _fit(model: PPO, X: np.ndarray, y: np.ndarray, seed: int) -> float:
             opt.zero_grad()
             loss.backward()
             opt.step()
-    return float(loss)
+    return float(loss.detach())
 
 
 def imitate(task: str, out: str, n_states: int = 512, dagger: int = 2, seed: int = 1, workers=None,
