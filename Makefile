@@ -117,6 +117,8 @@ agents-v1-train: setup
 # The v1 tables (agents/results/random_*_v1_table.md): every baseline (the supervised one and the
 # ladder included), the model-based agent, the learned rows (3 seeds pooled), the bound and the
 # ceiling, each (state, policy) at 3 replicas with perturbed actions; the leak report; the curves.
+# Position: the first 128 extrapolation entries and no probing rule (its episodes are long and it
+# was the weakest rule on v0: 55 % success), to keep the table within a few core-hours.
 agents-v1-evaluate: setup
 	NUMBA_NUM_THREADS=1 $(VENV)/bin/slider-chain evaluate --task random_unjam_v1 --out agents/results --workers 2 --replicas 3 \
 	  --policy best-fixed --policy oracle --policy eq11 --policy probe --policy ladder --policy supervised --policy model \
@@ -124,10 +126,11 @@ agents-v1-evaluate: setup
 	  --policy "PPO partial=agents/models/random_unjam_v1_ppo_partial_s*/model.zip" \
 	  --policy per-state --policy planner
 	NUMBA_NUM_THREADS=1 $(VENV)/bin/slider-chain evaluate --task random_position_v1 --out agents/results --workers 2 --replicas 3 \
-	  --policy best-fixed --policy oracle --policy eq11 --policy probe --policy supervised --policy model \
+	  --n-extrap 128 --policy best-fixed --policy oracle --policy eq11 --policy supervised \
 	  --policy "SAC full=agents/models/random_position_v1_sac_full_s*/model.zip" \
 	  --policy per-state --policy planner
-	$(VENV)/bin/slider-chain leak --task random_unjam --task random_unjam_v1 --task random_position_v1 --amplitude \
+	$(VENV)/bin/slider-chain leak --task random_unjam --task random_unjam_v1 --task random_position_v1 \
+	  --amplitude random_unjam_v1 random_position_v1 \
 	  --workers 2 --out agents/results
 	$(VENV)/bin/slider-chain evaluate --task random_unjam_v1 --curves "agents/models/random_unjam_v1_*" --out agents/results
 	$(VENV)/bin/slider-chain evaluate --task random_position_v1 --curves "agents/models/random_position_v1_*" --out agents/results

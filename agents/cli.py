@@ -177,7 +177,10 @@ def register_leak(sub) -> None:
         check_int("--n-train", a.n_train, 10, 10**6)
         if a.out:
             check_output_dir("--out", a.out)
-        reps = [leak_report(t, a.n_train, TARGETS if a.amplitude else ("two_amp_critical",), a.workers,
+        amp = set(a.task if a.amplitude == [] else a.amplitude or ())
+        if amp - set(a.task):
+            raise ValueError(f"--amplitude names tasks not given with --task: {sorted(amp - set(a.task))}")
+        reps = [leak_report(t, a.n_train, TARGETS if t in amp else ("two_amp_critical",), a.workers,
                             progress=not a.quiet) for t in a.task]
         text = markdown(reps)
         print(text)
@@ -190,8 +193,9 @@ def register_leak(sub) -> None:
     p = sub.add_parser("leak", help="how much the reset observation tells about the hidden context (R^2)")
     p.add_argument("--task", action="append", choices=varying, required=True, help="repeatable")
     p.add_argument("--n-train", type=int, default=2048, help="first train entries")
-    p.add_argument("--amplitude", action="store_true",
-                   help="also the per-state unjam amplitude target (runs the per-state bound: minutes)")
+    p.add_argument("--amplitude", nargs="*", choices=varying, default=None, metavar="TASK",
+                   help="also the per-state unjam amplitude target (runs the per-state bound: minutes), of the "
+                        "tasks named (none named: every --task)")
     p.add_argument("--workers", type=int, default=None, help="processes of the per-state bound")
     p.add_argument("--out", default="", help="directory of leak.md and leak.json ('' for none)")
     p.add_argument("--quiet", action="store_true", help="no progress records")

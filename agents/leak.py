@@ -96,7 +96,8 @@ def markdown(reports: list[dict]) -> str:
             cells = [f"{row[v]:.3f}" + (" (constant)" if rep["constant"][v] else "") for v in VIEWS]
             lines.append(f"| {rep['env_id']} | {t} | " + " | ".join(cells) + " |")
     n = sorted({rep["n_train"] for rep in reports})
-    lines += ["", f"Out-of-fold (5 folds) R² of gradient boosting on the reset observations of the first {n} train "
+    lines += ["", f"Out-of-fold (5 folds) R² of gradient boosting on the reset observations of the first "
+              f"{' / '.join(map(str, n))} train "
               "entries; targets: log 2A* of the context, log of the per-state best unjam amplitude. A view that is "
               "the same for every entry predicts the training folds' mean (R² <= 0)."]
     return "\n".join(lines)
