@@ -11,8 +11,10 @@
    for the quantiles ``QUANTILES`` (scikit-learn ``HistGradientBoostingRegressor``,
    ``loss="quantile"``), pickled in the agents' cache (``model/``).
 3. Policy: ``baselines.ModelPolicy`` (the grid inversion); its ``q`` (unjam) or ``kappa``
-   (position) selected on the first ``n_tune`` train entries by ``baselines.select_best`` (the
-   highest success rate, then the lowest mean heat).
+   (position) selected on the first ``n_tune`` (128) train entries by ``baselines.select_best``
+   (the highest success rate, then the lowest mean heat): fewer than the rules' 256-512, because
+   every step of the agent costs a prediction on its 160-point grid of 2A and a too-low quantile
+   plays sub-threshold swings up to the episode's 200 half-cycles.
 
 Everything is seeded, so the same arguments give the same model bit for bit; the cost is one
 half-cycle per sample plus the fits (``run.json`` beside the model records both).
@@ -79,7 +81,7 @@ def collect(task: str, n_states: int = 2048, episodes: int = 6, max_steps: int =
     return X, y
 
 
-def fit(task: str, n_states: int = 2048, n_tune: int = 512, episodes: int = 6, seed: int = 0, workers=None,
+def fit(task: str, n_states: int = 2048, n_tune: int = 128, episodes: int = 6, seed: int = 0, workers=None,
         use_cache: bool = True, progress: bool = False) -> dict:
     """Collect, fit and tune the model-based agent; returns {"spec" (the policy spec), "search",
     "path", "n_samples", "wall_s"} (cached: the same arguments reuse the fitted model)."""
