@@ -131,9 +131,11 @@ for _t in ("unjam", "position"):
     GRIDS[("box-settled", _t)] = replace(GRIDS[("box", _t)], planner={},
                                          ladder_first=_steps(0.0110, 5e-4, 15) if _t == "unjam" else _steps(0.004, 1e-3, 13),
                                          # position episodes cost ~3x unjam's: the supervised fit on 1024 entries
-                                         # and the oracle's multiple on a grid of step 0.02 (v0: 0.005)
+                                         # and the oracle's multiple on a grid of step 0.02 (v0: 0.005), not
+                                         # extended below 1.04 (sub-critical creep: long episodes)
                                          n_supervised=2048 if _t == "unjam" else 1024,
-                                         **({} if _t == "unjam" else {"oracle": _steps(1.04, 0.02, 39, 4)}))
+                                         **({} if _t == "unjam" else {"oracle": _steps(1.04, 0.02, 39, 4),
+                                                                      "oracle_below": ()}))
 
 
 def grids_of(task: str) -> SearchGrids:

@@ -126,3 +126,17 @@ def test_random_position_rows():
     check(t, _random_rows(t) + [(f"fixed:{tuned(t, 'best-fixed:0.15')['two_amp']}", "best-fixed:0.15", 0, True)],
           n_states=4, n_extrap=3)
     check(t, [("per-state", "per-state", 0, True), ("planner", "planner", 0, True)], n_states=1, n_extrap=2)
+
+
+def test_random_unjam_v1_rows():
+    """The v1 table's unperturbed episodes (replica 0): the rules, a learned seed, the bound and the
+    ceiling (the supervised and model-based rows read pickled regressors of the agents' cache)."""
+    t = "random_unjam_v1"
+    ld = tuned(t, "ladder")
+    check(t, [(f"fixed:{tuned(t, 'best-fixed')['two_amp']}", "best-fixed", 0, True),
+              (f"oracle:{tuned(t, 'oracle')['c']}", "oracle", 0, True),
+              (f"eq11:{tuned(t, 'eq11')['safety']}", "eq11", 0, True),
+              (f"ladder:{ld['first']}:{ld['growth']}", "ladder", 0, True),
+              (model("random_unjam_v1_sac_full_s1"), "agents/models/random_unjam_v1_sac_full_s*/model.zip", 0, False)],
+          n_states=3, n_extrap=2)
+    check(t, [("per-state", "per-state", 0, True), ("planner", "planner", 0, True)], n_states=1, n_extrap=1)
