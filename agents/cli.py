@@ -166,6 +166,11 @@ def register_evaluate(sub) -> None:
 
 
 # ---------------------------------------------------------------------------------- v1 tools
+def _varying_tasks() -> list[str]:
+    """The tasks whose context varies (the choices of leak, fit-model and imitate)."""
+    return [t for t in TASKS if task_spec(t).varies]
+
+
 def register_leak(sub) -> None:
     """``slider-chain leak``: ``leak.leak_report`` of tasks, as one markdown table."""
 
@@ -189,7 +194,7 @@ def register_leak(sub) -> None:
             (Path(a.out) / "leak.json").write_text(json.dumps(reps, indent=1))
         return 0
 
-    varying = [t for t in TASKS if task_spec(t).varies]
+    varying = _varying_tasks()
     p = sub.add_parser("leak", help="how much the reset observation tells about the hidden context (R^2)")
     p.add_argument("--task", action="append", choices=varying, required=True, help="repeatable")
     p.add_argument("--n-train", type=int, default=2048, help="first train entries")
@@ -245,7 +250,7 @@ def register_model(sub) -> None:
         return 0
 
     p = sub.add_parser("fit-model", help="collect data, fit and tune the model-based agent of a task")
-    p.add_argument("--task", choices=[t for t in TASKS if task_spec(t).varies], required=True)
+    p.add_argument("--task", choices=_varying_tasks(), required=True)
     p.add_argument("--n-states", type=int, default=2048, help="first train entries of the data")
     p.add_argument("--episodes", type=int, default=6, help="random-amplitude episodes per entry")
     p.add_argument("--workers", type=int, default=None, help="processes")
@@ -262,6 +267,8 @@ def register_imitate(sub) -> None:
         check_int("--n-states", a.n_states, 1, 10**6)
         check_int("--dagger", a.dagger, 0, 20)
         check_seed("--seed", a.seed)
+        if a.workers is not None:
+            check_int("--workers", a.workers, 1, 4096)
         check_output_dir("--out", a.out)
         r = imitate(a.task, a.out, a.n_states, a.dagger, a.seed, a.workers, progress=not a.quiet)
         print(f"wrote {a.out}/model.zip ({r['imitation']['rounds'][-1]['n_samples']} labels, "
@@ -269,7 +276,7 @@ def register_imitate(sub) -> None:
         return 0
 
     p = sub.add_parser("imitate", help="behaviour cloning and DAgger of the simulator planner (an SB3 policy)")
-    p.add_argument("--task", choices=[t for t in TASKS if task_spec(t).varies], required=True)
+    p.add_argument("--task", choices=_varying_tasks(), required=True)
     p.add_argument("--n-states", type=int, default=512, help="first train entries")
     p.add_argument("--dagger", type=int, default=2, help="DAgger rounds after behaviour cloning")
     p.add_argument("--seed", type=int, default=1)
