@@ -108,8 +108,8 @@ agents-random-evaluate: setup
 	$(VENV)/bin/slider-chain evaluate --task random_unjam --curves "agents/models/random_unjam_*" --out agents/results
 	$(VENV)/bin/slider-chain evaluate --task random_position --curves "agents/models/random_position_*" --out agents/results
 
-# The v1 benchmark (settled starts): the v1 grid (SAC full on both tasks, PPO on the partial view
-# of unjam; 3 seeds; agents/hyperparams/*_v1*.yml), resumable as above.
+# The v1 benchmark (settled starts): the v1 grid (SAC full on both tasks, PPO and SAC on the
+# partial view of unjam; 3 seeds; agents/hyperparams/*_v1*.yml), resumable as above.
 agents-v1-train: setup
 	NUMBA_NUM_THREADS=1 $(VENV)/bin/slider-chain train-grid --grid v1 --out runs/v1 --workers 2 --engine $(ENGINE) \
 	  $(if $(ADDRESS),--address $(ADDRESS)) --models agents/models
@@ -124,6 +124,7 @@ agents-v1-evaluate: setup
 	  --policy best-fixed --policy oracle --policy eq11 --policy probe --policy ladder --policy supervised --policy model \
 	  --policy "SAC full=agents/models/random_unjam_v1_sac_full_s*/model.zip" \
 	  --policy "PPO partial=agents/models/random_unjam_v1_ppo_partial_s*/model.zip" \
+	  --policy "SAC partial=agents/models/random_unjam_v1_sac_partial_s*/model.zip" \
 	  --policy per-state --policy planner
 	NUMBA_NUM_THREADS=1 $(VENV)/bin/slider-chain evaluate --task random_position_v1 --out agents/results --workers 2 --replicas 3 \
 	  --n-extrap 128 --policy best-fixed --policy oracle --policy eq11 --policy supervised \

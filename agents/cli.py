@@ -105,7 +105,7 @@ def _cmd_evaluate(a) -> int:
                    plots=not a.no_plots, n_boot=a.n_boot, workers=a.workers, replicas=a.replicas)
     print(res["table_markdown"])
     if a.out:
-        print(f"\nwrote {a.out}/{a.task}_eval.json, {a.task}_table.md"
+        print(f"\nwrote {a.out}/{a.task}_eval.json.gz, {a.task}_table.md"
               + ("" if a.no_plots else f", {a.task}_heat.png, {a.task}_traces.png"))
     return 0
 
@@ -262,15 +262,19 @@ def register_imitate(sub) -> None:
     """``slider-chain imitate``: ``imitate.imitate`` (behaviour cloning and DAgger of the planner)."""
 
     def cmd(a) -> int:
-        from .imitate import imitate
+        from .imitate import LABEL_STEPS, imitate
 
+        if a.label_steps is None:
+            a.label_steps = LABEL_STEPS
         check_int("--n-states", a.n_states, 1, 10**6)
         check_int("--dagger", a.dagger, 0, 20)
+        check_int("--label-steps", a.label_steps, 1, 10**6)
         check_seed("--seed", a.seed)
         if a.workers is not None:
             check_int("--workers", a.workers, 1, 4096)
         check_output_dir("--out", a.out)
-        r = imitate(a.task, a.out, a.n_states, a.dagger, a.seed, a.workers, progress=not a.quiet)
+        r = imitate(a.task, a.out, a.n_states, a.dagger, a.seed, a.workers, progress=not a.quiet,
+                    label_steps=a.label_steps)
         print(f"wrote {a.out}/model.zip ({r['imitation']['rounds'][-1]['n_samples']} labels, "
               f"{r['wall_s'] / 60:.1f} min)")
         return 0
@@ -279,6 +283,9 @@ def register_imitate(sub) -> None:
     p.add_argument("--task", choices=_varying_tasks(), required=True)
     p.add_argument("--n-states", type=int, default=512, help="first train entries")
     p.add_argument("--dagger", type=int, default=2, help="DAgger rounds after behaviour cloning")
+    p.add_argument("--label-steps", type=int, default=None,
+                   help="half-cycles of each student episode the planner labels in a DAgger round "
+                        "(default imitate.LABEL_STEPS, 20)")
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--workers", type=int, default=None)
     p.add_argument("--out", default=f"{config.OUT_ROOT}/imitate")

@@ -26,16 +26,20 @@ any, else the first row; the footer says which); **gap closed** (H_bf - H) / (H_
 with a paired bootstrap CI when a ``best-fixed`` and an ``oracle[:<c>]`` row are both there ("—"
 where the oracle spends no less than best-fixed). The markdown has one table per set.
 
-Outputs in ``out`` (none when None): ``<task>_eval.json`` (everything, every episode),
-``<task>_table.md``, ``<task>_heat.png``, ``<task>_traces.png`` (one episode per policy: eval
-entry ``trace_index``).
+Outputs in ``out`` (none when None): ``<task>_eval.json.gz`` (everything, every episode: the
+JSON text gzip-compressed, 4x smaller, written atomically with a zero timestamp so the same
+result gives the same bytes; ``load_result`` reads it, and an uncompressed ``<task>_eval.json``
+of an earlier version in ``out`` is replaced by it), ``<task>_table.md``, ``<task>_heat.png``,
+``<task>_traces.png`` (one episode per policy: eval entry ``trace_index``).
 """
 
 from __future__ import annotations
 
 import glob
+import gzip
 import hashlib
 import json
+import os
 import time
 from pathlib import Path
 
@@ -346,7 +350,8 @@ def evaluate(task: str, specs: list[str], out: str | None = None, n_states: int 
     if out:
         o = Path(out)
         o.mkdir(parents=True, exist_ok=True)
-        (o / f"{task}_eval.json").write_text(json.dumps(result, default=_json_default))
+        save_result(o / f"{task}{RESULT_SUFFIX}", result)
+        (o / f"{task}_eval.json").unlink(missing_ok=True)
         (o / f"{task}_table.md").write_text(table + "\n")
         if plots:
             plot_results(task, rows, sets, trace_index, o)
@@ -355,6 +360,26 @@ def evaluate(task: str, specs: list[str], out: str | None = None, n_states: int 
 
 def _json_default(x):
     return x.item() if isinstance(x, np.generic) else x.tolist() if isinstance(x, np.ndarray) else str(x)
+
+
+#: The file name of an evaluation's result after its task: ``<task>_eval.json.gz``.
+RESULT_SUFFIX = "_eval.json.gz"
+
+
+def save_result(path, result: dict) -> None:
+    """Write ``result`` as gzip-compressed JSON (level 9, mtime 0: the same bytes for the same
+    result), atomically (a temporary file renamed over ``path``)."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_bytes(gzip.compress(json.dumps(result, default=_json_default).encode(), compresslevel=9, mtime=0))
+    os.replace(tmp, path)
+
+
+def load_result(path) -> dict:
+    """An evaluation's result from ``<task>_eval.json.gz`` (or an uncompressed ``.json``)."""
+    path = Path(path)
+    data = path.read_bytes()
+    return json.loads(gzip.decompress(data) if path.suffix == ".gz" else data)
 
 
 # ---------------------------------------------------------------------------------- tables, plots

@@ -52,13 +52,16 @@ GRID = (
     ("random_unjam", "sac", "partial"),
 )
 #: The grid of the v1 ids (settled starts: the benchmark), hyperparameters from
-#: agents/hyperparams/*_v1*.yml (SAC's tuned with ``slider-chain tune``), about 1.3 CPU
-#: core-hours. The partial view of v1 is the same for every episode at reset, so its agent is PPO
-#: on the jump history (a stacked view); RecurrentPPO, -61 % of the gap on v0, is not in the grid.
+#: agents/hyperparams/*_v1*.yml (SAC's tuned with ``slider-chain tune``), about 1.9 CPU
+#: core-hours. The partial view of v1 is the same for every episode at reset, so its agents read
+#: the jump history (a stacked view): PPO, and SAC with the full view's tuned settings (its critic
+#: locates the best first swing, where PPO's policy gradient settles above it); RecurrentPPO,
+#: -61 % of the gap on v0, is not in the grid.
 GRID_V1 = (
     ("random_unjam_v1", "sac", "full"),
     ("random_position_v1", "sac", "full"),
     ("random_unjam_v1", "ppo", "partial"),
+    ("random_unjam_v1", "sac", "partial"),
 )
 GRIDS = {"v0": GRID, "v1": GRID_V1}
 SEEDS = (1, 2, 3)

@@ -7,9 +7,13 @@ actions in the action space's units, for observations of the task's default (ful
 
 1. behaviour cloning: the expert's own episodes from the first ``n_states`` train entries (every
    observation it met with the action it took);
-2. DAgger (``dagger`` rounds): the student's episodes from the same entries, every observation it
-   met labelled by the expert planning from that very state (``get_state``), added to the data;
-   after each round the student is fitted again on all of it.
+2. DAgger (``dagger`` rounds): the student's episodes from the same entries, every observation of
+   their first ``label_steps`` half-cycles labelled by the expert planning from that very state
+   (``get_state``), added to the data; after each round the student is fitted again on all of it.
+   The cap (default ``LABEL_STEPS``) bounds a round's cost: a student that under-swings crawls
+   sub-critically for up to the episode's 200 half-cycles, each label costs a plan, and the
+   crawl's later states repeat its first lesson ("swing larger"); the rest of a capped episode is
+   not played (it would add no label).
 
 The student is an SB3 ``PPO`` ``MlpPolicy`` (the zoo's network shape, ``NET``) whose deterministic
 action (the Gaussian's mean) is fitted to the labels by mean squared error (Adam, ``EPOCHS`` over
@@ -36,6 +40,8 @@ from . import make_env, task_spec
 from . import baselines as B
 
 NET = [128, 128]
+#: Half-cycles of each student episode labelled in a DAgger round.
+LABEL_STEPS = 20
 EPOCHS = 200
 BATCH = 256
 LR = 1e-3
@@ -44,7 +50,7 @@ LR = 1e-3
 def _expert_chunk(item) -> list:
     """Worker: (observation, expert action) pairs of episodes from train entries; ``student``
     None: the expert's own episodes, else a model path whose episodes the expert labels."""
-    task, entries, student, planner_kw = item
+    task, entries, student, planner_kw, label_steps = item
     env = make_env(task)
     expert = B.SimulatorPlanner(**planner_kw).bind(env)
     pol = None if student is None else PPO.load(student, device="cpu")
@@ -53,7 +59,7 @@ def _expert_chunk(item) -> list:
         for i in entries:
             obs, _ = env.reset(options={"bank": "train", "index": int(i)})
             start = True
-            while True:
+            for _ in range(label_steps):
                 # its own episodes: the expert plans at the start and follows its plan; the
                 # student's: the expert plans from every state the student reaches
                 a_exp, _ = expert.predict(obs, episode_start=np.array([start or student is not None]))
@@ -68,12 +74,15 @@ def _expert_chunk(item) -> list:
     return out
 
 
-def _labels(task, entries, student, workers, progress, desc) -> tuple[np.ndarray, np.ndarray]:
+def _labels(task, entries, student, workers, progress, desc,
+            label_steps: int = LABEL_STEPS) -> tuple[np.ndarray, np.ndarray]:
     from slider_env.parallel import parallel_map
 
     w = B.agent_workers(workers)
     parts = [p for p in np.array_split(np.array(entries), max(1, min(len(entries), 8 * w))) if len(p)]
-    items = [(task, p.tolist(), student, B.grids_of(task).planner) for p in parts]
+    # the expert's own episodes are short (1-2 plans); the cap applies to the student's
+    steps = 10**9 if student is None else label_steps
+    items = [(task, p.tolist(), student, B.grids_of(task).planner, steps) for p in parts]
     res = parallel_map(_expert_chunk, items, workers=w, progress=progress, desc=desc, unit="chunk")
     pairs = [pr for r in res for pr in r]
     return np.array([p[0] for p in pairs], dtype=np.float32), np.array([p[1] for p in pairs], dtype=np.float32)
@@ -99,8 +108,11 @@ def _fit(model: PPO, X: np.ndarray, y: np.ndarray, seed: int) -> float:
 
 
 def imitate(task: str, out: str, n_states: int = 512, dagger: int = 2, seed: int = 1, workers=None,
-            progress: bool = False, log=print) -> dict:
+            progress: bool = False, log=print, label_steps: int = LABEL_STEPS) -> dict:
     """Behaviour cloning of the planner, then ``dagger`` DAgger rounds (module docstring)."""
+    from slider_env.checks import check_int
+
+    check_int("label_steps", label_steps, 1, 10**6)
     torch.manual_seed(seed)
     torch.set_num_threads(1)
     spec = task_spec(task)
@@ -117,13 +129,14 @@ def imitate(task: str, out: str, n_states: int = 512, dagger: int = 2, seed: int
     for r in range(1, dagger + 1):
         model.save(o / "model.zip")
         Xr, yr = _labels(task, entries, str(o / "model.zip"), workers, progress,
-                         f"imitate: DAgger round {r}, the student's episodes labelled ({task})")
+                         f"imitate: DAgger round {r}, the student's episodes labelled ({task})", label_steps)
         X, y = np.concatenate([X, Xr]), np.concatenate([y, yr])
         rounds.append({"round": r, "n_samples": int(len(y)), "loss": _fit(model, X, y, seed + r)})
         log(f"  DAgger round {r}: {len(yr)} new labels, {len(y)} in all, loss {rounds[-1]['loss']:.2e}")
     model.save(o / "model.zip")
     run = {"args": {"algo": "ppo", "task": task, "observation": "full", "seed": seed}, "env_id": spec.env_id,
            "env_kwargs": {}, "imitation": {"expert": "planner", "n_states": n_states, "dagger": dagger,
+                                           "label_steps": label_steps,
                                            "rounds": rounds, "net": NET, "epochs": EPOCHS, "batch": BATCH, "lr": LR},
            "wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0, "completed": True}
     (o / "run.json").write_text(json.dumps(run, indent=1))

@@ -295,3 +295,22 @@ def test_tasks_are_one_line_each():
         assert s.env_id == env_id and s.env_task in ("unjam", "position")
         assert s.varies == name.startswith("random_")
     assert task_spec("random_unjam_v1").kwargs["start"] == "settled"
+
+
+def test_results_are_saved_compressed_deterministically_and_atomically(tmp_path):
+    """save_result: the same result gives the same bytes (mtime 0); load_result reads it back,
+    and reads an uncompressed .json of an earlier version; no temporary file is left."""
+    import numpy as np
+
+    from slider_chain_agents.evaluate import load_result, save_result
+
+    res = {"rows": [{"heat": np.float64(0.1) + 1e-17, "two_amp": np.arange(3) / 7, "ok": True}]}
+    save_result(tmp_path / "a.json.gz", res)
+    first = (tmp_path / "a.json.gz").read_bytes()
+    save_result(tmp_path / "a.json.gz", res)
+    assert (tmp_path / "a.json.gz").read_bytes() == first
+    back = load_result(tmp_path / "a.json.gz")
+    assert back == {"rows": [{"heat": 0.1 + 1e-17, "two_amp": (np.arange(3) / 7).tolist(), "ok": True}]}
+    (tmp_path / "b.json").write_text(json.dumps(back))
+    assert load_result(tmp_path / "b.json") == back
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.json.gz", "b.json"]

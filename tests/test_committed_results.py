@@ -1,6 +1,6 @@
 """The committed tables of ``agents/results`` reproduce: a few states of every kind of committed
 row, re-run by ``evaluate`` (specs rebuilt with the row's tuned numbers) and compared with the
-committed episodes (``<task>_eval.json`` holds every episode of every row).
+committed episodes (``<task>_eval.json.gz`` holds every episode of every row).
 
 Baselines, bounds and the planner must agree bit for bit (heat, half-cycles, success and the 2A
 trace): their episodes are the simulator's arithmetic. A learned row's network runs in torch's
@@ -12,7 +12,6 @@ relative or 1e-8 (a few float32 steps of the action).
 
 from __future__ import annotations
 
-import json
 from functools import lru_cache
 from pathlib import Path
 
@@ -22,7 +21,7 @@ pytest.importorskip("stable_baselines3")
 pytest.importorskip("sb3_contrib")
 
 from slider_chain_agents import baselines as B  # noqa: E402
-from slider_chain_agents.evaluate import evaluate  # noqa: E402
+from slider_chain_agents.evaluate import evaluate, load_result  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "agents" / "results"
@@ -37,7 +36,7 @@ def _own_cache(tmp_path, monkeypatch):
 
 @lru_cache(maxsize=None)
 def committed(task: str) -> dict:
-    return json.loads((RESULTS / f"{task}_eval.json").read_text())
+    return load_result(RESULTS / f"{task}_eval.json.gz")
 
 
 def committed_row(task: str, spec: str) -> dict:
@@ -137,6 +136,20 @@ def test_random_unjam_v1_rows():
               (f"oracle:{tuned(t, 'oracle')['c']}", "oracle", 0, True),
               (f"eq11:{tuned(t, 'eq11')['safety']}", "eq11", 0, True),
               (f"ladder:{ld['first']}:{ld['growth']}", "ladder", 0, True),
-              (model("random_unjam_v1_sac_full_s1"), "agents/models/random_unjam_v1_sac_full_s*/model.zip", 0, False)],
+              (model("random_unjam_v1_sac_full_s1"), "agents/models/random_unjam_v1_sac_full_s*/model.zip", 0, False),
+              (model("random_unjam_v1_sac_partial_s2"), "agents/models/random_unjam_v1_sac_partial_s*/model.zip", 1,
+               False)],
           n_states=3, n_extrap=2)
+    check(t, [("per-state", "per-state", 0, True), ("planner", "planner", 0, True)], n_states=1, n_extrap=1)
+
+
+def test_random_position_v1_rows():
+    """The v1 position table's unperturbed episodes (replica 0): the rules, a learned seed of each
+    learned row, the bound and the ceiling."""
+    t = "random_position_v1"
+    check(t, [(f"fixed:{tuned(t, 'best-fixed')['two_amp']}", "best-fixed", 0, True),
+              (f"oracle:{tuned(t, 'oracle')['c']}", "oracle", 0, True),
+              (f"eq11:{tuned(t, 'eq11')['safety']}", "eq11", 0, True),
+              (model("random_position_v1_sac_full_s1"), "agents/models/random_position_v1_sac_full_s*/model.zip", 0, False)],
+          n_states=2, n_extrap=1)
     check(t, [("per-state", "per-state", 0, True), ("planner", "planner", 0, True)], n_states=1, n_extrap=1)

@@ -339,7 +339,10 @@ def test_cli_evaluate_random_two_states(tmp_path, capsys):
     assert rc == 0
     out = capsys.readouterr().out
     assert "**held-out**" in out and "**extrapolation**" in out and "simulator planner" in out
-    res = json.loads((tmp_path / "random_position_eval.json").read_text())
+    from slider_chain_agents.evaluate import load_result
+
+    res = load_result(tmp_path / "random_position_eval.json.gz")
+    assert not (tmp_path / "random_position_eval.json").exists()
     assert [len(r["episodes"]["extrap"][0]) for r in res["rows"]] == [2] * 5
     assert (tmp_path / "random_position_traces.png").is_file() and (tmp_path / "random_position_heat.png").is_file()
     # errors name the flag, before anything runs

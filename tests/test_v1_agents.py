@@ -112,6 +112,11 @@ def test_imitation_clones_the_planner_and_records_its_rounds(tmp_path):
     model = PPO.load(tmp_path / "bc" / "model.zip", device="cpu")
     a = model.predict(X, deterministic=True)[0].reshape(-1)
     assert np.abs(np.clip(a, -1, 1) - y).max() < 0.05
+    # a DAgger round labels at most label_steps half-cycles of each student episode
+    Xs, _ = I._labels(TASK, [0, 1], str(tmp_path / "bc" / "model.zip"), 1, False, "labels", label_steps=1)
+    assert len(Xs) == 2
+    with pytest.raises(ValueError, match="label_steps"):
+        I.imitate(TASK, str(tmp_path / "bad"), n_states=1, dagger=1, workers=1, label_steps=0)
 
 
 def test_tuning_writes_its_study_and_a_usable_hyperparameter_file(tmp_path):
