@@ -52,10 +52,10 @@ GRID = (
     ("random_unjam", "sac", "partial"),
 )
 #: The grid of the v1 ids (settled starts: the benchmark), hyperparameters from
-#: agents/hyperparams/*_v1*.yml (SAC's tuned with ``slider-chain tune``), about 1.9 CPU
+#: agents/hyperparams/*_v1*.yml (SAC's and PPO's tuned with ``slider-chain tune``), about 1.7 CPU
 #: core-hours. The partial view of v1 is the same for every episode at reset, so its agents read
-#: the jump history (a stacked view): PPO, and SAC with the full view's tuned settings (its critic
-#: locates the best first swing, where PPO's policy gradient settles above it); RecurrentPPO,
+#: the jump history (a stacked view): PPO and SAC (the full view's tuned settings), both of which
+#: find the best first swing; RecurrentPPO,
 #: -61 % of the gap on v0, is not in the grid.
 GRID_V1 = (
     ("random_unjam_v1", "sac", "full"),

@@ -138,6 +138,8 @@ def test_random_unjam_v1_rows():
               (f"ladder:{ld['first']}:{ld['growth']}", "ladder", 0, True),
               (model("random_unjam_v1_sac_full_s1"), "agents/models/random_unjam_v1_sac_full_s*/model.zip", 0, False),
               (model("random_unjam_v1_sac_partial_s2"), "agents/models/random_unjam_v1_sac_partial_s*/model.zip", 1,
+               False),
+              (model("random_unjam_v1_ppo_partial_s3"), "agents/models/random_unjam_v1_ppo_partial_s*/model.zip", 2,
                False)],
           n_states=3, n_extrap=2)
     check(t, [("per-state", "per-state", 0, True), ("planner", "planner", 0, True)], n_states=1, n_extrap=1)

@@ -2,7 +2,7 @@
 # progress: the same for every episode at reset), with the full view's tuned settings
 # (sac_random_unjam_v1.yml), not tuned again. Beside PPO on the same view: an off-policy
 # learner's critic fits the return over the swings it tried, so its mean action follows the
-# critic's optimum; PPO on this view settles on a larger, safe swing (+10.5 % heat).
+# critic's optimum (added when PPO with v0's settings settled on a larger swing, +10.5 % heat).
 SliderChainRandom-v1:
   n_envs: 8
   n_timesteps: !!float 3e4
