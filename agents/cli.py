@@ -42,7 +42,8 @@ def check_train_args(a) -> None:
     check_int("--checkpoint-freq", a.checkpoint_freq, 0)
     check_int("--torch-threads", a.torch_threads, 1, 1024)
     check_int("--verbose", a.verbose, 0, 2)
-    check_int("--eval-start", a.eval_start, 0, 10**7)
+    if a.eval_start is not None:
+        check_int("--eval-start", a.eval_start, 0, 10**7)
     if a.stop_after is not None:
         check_int("--stop-after", a.stop_after, 1, 10**12)
         if not a.resume:

@@ -34,6 +34,9 @@ HYPERPARAMS_DIR = Path(__file__).resolve().parent / "hyperparams"
 ALGOS = ("ppo", "sac", "ppo_lstm")
 #: Keys of a hyperparameter section that are run settings, not algorithm arguments.
 RUN_KEYS = ("n_envs", "n_timesteps", "policy", "normalize", "env_kwargs")
+#: First eval entry of the monitoring evaluations (learning curves, tuning) of a task whose
+#: context varies: the reported held-out entries are 0-383, so monitoring never sees them.
+EVAL_START_VARYING = 384
 #: Default parent of the output directories (under the current directory).
 OUT_ROOT = "slider-chain-out"
 #: What a run writes in its directory (``clear_run_dir`` removes these).
@@ -71,8 +74,9 @@ class Args:
     """episodes per evaluation: n entries of eval_bank from eval_start on, in order"""
     eval_bank: str = "eval"
     """bank of the evaluations (learning curve)"""
-    eval_start: int = 0
-    """first entry of eval_bank the evaluations play (randomised tasks: 384, off the reported entries)"""
+    eval_start: int | None = None
+    """first entry of eval_bank the evaluations play; None: EVAL_START_VARYING (384, off the
+    reported entries 0-383) for a task whose context varies, else 0"""
     resume: bool = False
     """resumable run: checkpoints of the whole learning state in <out>/resume every checkpoint_freq
     steps, continued when started again; a completed run is skipped (or continued to a larger budget)"""

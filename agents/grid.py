@@ -39,7 +39,7 @@ from slider_env.checks import check_int, check_output_dir, check_seed
 from slider_env.envs import banks as B
 from slider_env.parallel import parallel_map
 
-from .config import OUT_ROOT, Args, is_complete, latest_checkpoint
+from .config import EVAL_START_VARYING, OUT_ROOT, Args, is_complete, latest_checkpoint
 
 #: (task, algo, observation) of the grid.
 GRID = (
@@ -70,7 +70,7 @@ SEEDS = (1, 2, 3)
 PAIRS_GRID = (("random_unjam", "sac", "full", 512),)
 PAIRS_SEEDS = (1, 2)
 EVAL_FREQ = 10_000
-EVAL_START = 384
+EVAL_START = EVAL_START_VARYING
 N_EVAL_EPISODES = 128
 CHECKPOINT_FREQ = 10_000
 

@@ -378,3 +378,18 @@ def test_gap_closed_hand_made_and_undefined_without_a_gap():
     table = markdown_table("random_unjam", rows, {"eval": 2}, rows[0], "default")
     cells = [line.split(" | ") for line in table.splitlines() if line.startswith("| a ") or line.startswith("| b ")]
     assert cells[0][-3] == "—" and cells[1][-3].startswith("67 % [")  # the gap column, before work, dissipation
+
+
+@pytest.mark.parametrize("task,obs,want", [("random_unjam_v1", "partial", 384), ("unjam", "full", 0)])
+def test_monitoring_skips_the_reported_entries_by_default(tmp_path, task, obs, want):
+    """Without eval_start the learning curve of a varying task starts at entry 384 (the reported
+    held-out entries are 0-383); a fixed-context task starts at 0. The run records the value."""
+    from dataclasses import replace
+
+    from slider_chain_agents.train import train
+
+    a = replace(_args(tmp_path, "ppo", task, obs), eval_start=None, eval_freq=64, resume=False,
+                checkpoint_freq=0, total_timesteps=64)
+    train(a)
+    run = json.loads((Path(a.out) / "run.json").read_text())
+    assert run["args"]["eval_start"] == want
