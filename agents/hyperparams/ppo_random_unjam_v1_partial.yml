@@ -7,7 +7,8 @@
 # --task random_unjam_v1 --observation partial --trials 6 --timesteps 20000 --seed 0` (Optuna TPE;
 # score = mean heat of the last evaluation on the monitoring entries, success < 99 % penalised):
 # the best trial, 6.94e-3 against 7.62-8.59e-3 for the other five and 7.84-7.91e-3 for v0's
-# partial-view settings (n_steps 64, log_std_init -3.5, no entropy bonus) after 4e4 steps.
+# partial-view settings (n_steps 64, log_std_init -3.5, no entropy bonus) after 4e4 steps. The
+# study: agents/results/tune_ppo_random_unjam_v1_partial.json.
 # Budget 4e4 transitions (v0: 1.5e5), to keep the v1 grid within its CPU budget.
 SliderChainRandom-v1:
   n_envs: 16

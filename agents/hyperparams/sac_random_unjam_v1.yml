@@ -4,6 +4,7 @@
 # --task random_unjam_v1 --trials 6 --timesteps 20000 --seed 0` (Optuna TPE; score = mean heat of
 # the last evaluation, success < 99 % penalised). The cheapest trial within 1 % of the best score
 # is taken (trial 2: 6.40e-3 in 463 s against the best's 6.36e-3 in 803 s with [256, 256]).
+# The study: agents/results/tune_sac_random_unjam_v1.json.
 # Budget 3e4 transitions: a pilot's evaluation heat was flat from 2e4 on (6.47e-3 -> 6.41e-3).
 SliderChainRandom-v1:
   n_envs: 8
