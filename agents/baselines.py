@@ -730,6 +730,10 @@ class Episode:
     heat_steps: list = field(default_factory=list)
 
 
+#: The per-half-cycle fields of an ``Episode`` (its traces); the rest are its scalars.
+TRACES = ("two_amp", "x", "heat_steps")
+
+
 def is_success(env_task: str, terminated: bool, info: dict) -> bool:
     """unjam: terminated (x >= D); position: ``info["is_success"]`` (landed in the window)."""
     return bool(info["is_success"]) if env_task == "position" else bool(terminated)
@@ -831,7 +835,7 @@ def _valid(job: str, rec, index: int, payload) -> bool:
                                                                     len(payload) for k in rec)
                 and all(isinstance(v, bool) for v in rec["success"]) and all(_real(v, 0.0) for v in rec["heat"])
                 and all(_count(v) for v in rec["steps"]))
-    traces = [rec.get(k) for k in ("two_amp", "x", "heat_steps")]
+    traces = [rec.get(k) for k in TRACES]
     return (sorted(rec) == sorted(f.name for f in fields(Episode)) and rec["index"] == index and _count(rec["steps"])
             and all(isinstance(t, list) and len(t) == rec["steps"] and all(map(_real, t)) for t in traces)
             and isinstance(rec["success"], bool) and isinstance(rec["truncated"], bool) and _real(rec["heat"], 0.0)

@@ -26,11 +26,13 @@ any, else the first row; the footer says which); **gap closed** (H_bf - H) / (H_
 with a paired bootstrap CI when a ``best-fixed`` and an ``oracle[:<c>]`` row are both there ("—"
 where the oracle spends no less than best-fixed). The markdown has one table per set.
 
-Outputs in ``out`` (none when None): ``<task>_eval.json.gz`` (everything, every episode: the
-JSON text gzip-compressed, 4x smaller, written atomically with a zero timestamp so the same
-result gives the same bytes; ``load_result`` reads it, and an uncompressed ``<task>_eval.json``
-of an earlier version in ``out`` is replaced by it), ``<task>_table.md``, ``<task>_heat.png``,
-``<task>_traces.png`` (one episode per policy: eval entry ``trace_index``).
+Outputs in ``out`` (none when None): ``<task>_eval.json.gz`` (everything: every episode, the
+perturbed replicas with their scalars only (what the statistics read; the per-half-cycle
+``B.TRACES`` are kept for the unperturbed episodes); the JSON text gzip-compressed, written
+atomically with a zero timestamp so the same result gives the same bytes; ``load_result``
+reads it, and an uncompressed ``<task>_eval.json`` of an earlier version in ``out`` is replaced
+by it), ``<task>_table.md``, ``<task>_heat.png``, ``<task>_traces.png`` (one episode per
+policy: eval entry ``trace_index``).
 """
 
 from __future__ import annotations
@@ -345,8 +347,9 @@ def evaluate(task: str, specs: list[str], out: str | None = None, n_states: int 
     result = {"task": task, "env_id": task_spec(task).env_id, "sets": sets, "reference": ref["spec"],
               "reference_label": ref["label"], "wall_s": time.perf_counter() - t0, "episodes_wall_s": wall,
               "replicas": replicas, "table_markdown": table,
-              "rows": [{k: r[k] for k in ("label", "spec", "kind", "info", "env_kwargs", "policies", "summary",
-                                          "vs_ref", "gap", "episodes", "replicas")} for r in rows]}
+              "rows": [{**{k: r[k] for k in ("label", "spec", "kind", "info", "env_kwargs", "policies", "summary",
+                                             "vs_ref", "gap", "episodes")},
+                        "replicas": scalars_of_replicas(r["replicas"])} for r in rows]}
     if out:
         o = Path(out)
         o.mkdir(parents=True, exist_ok=True)
@@ -373,6 +376,12 @@ def save_result(path, result: dict) -> None:
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     tmp.write_bytes(gzip.compress(json.dumps(result, default=_json_default).encode(), compresslevel=9, mtime=0))
     os.replace(tmp, path)
+
+
+def scalars_of_replicas(replicas: dict) -> dict:
+    """``replicas[set][seed][r][state]`` episodes without their traces (``B.TRACES``)."""
+    return {b: [[[{k: v for k, v in e.items() if k not in B.TRACES} for e in eps] for eps in seed] for seed in per]
+            for b, per in replicas.items()}
 
 
 def load_result(path) -> dict:

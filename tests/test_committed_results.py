@@ -12,6 +12,7 @@ relative or 1e-8 (a few float32 steps of the action).
 
 from __future__ import annotations
 
+import json
 from functools import lru_cache
 from pathlib import Path
 
@@ -155,3 +156,17 @@ def test_random_position_v1_rows():
               (model("random_position_v1_sac_full_s1"), "agents/models/random_position_v1_sac_full_s*/model.zip", 0, False)],
           n_states=2, n_extrap=1)
     check(t, [("per-state", "per-state", 0, True), ("planner", "planner", 0, True)], n_states=1, n_extrap=1)
+
+
+@pytest.mark.parametrize("task", ["random_unjam_v1", "random_position_v1"])
+def test_committed_statistics_follow_from_the_committed_episodes(task):
+    """Every row's statistics recomputed from its committed episodes and replicas (saved with their
+    scalars only) are the committed ones."""
+    from slider_chain_agents.evaluate import N_BOOT, summarize
+
+    res = committed(task)
+    for r in res["rows"]:
+        for b in res["sets"]:
+            got = summarize(r["episodes"][b], N_BOOT, replicas=r["replicas"][b])
+            # as JSON text: exact floats, and a NaN (no success) equals a NaN
+            assert json.dumps(got, sort_keys=True) == json.dumps(r["summary"][b], sort_keys=True), (r["label"], b)
