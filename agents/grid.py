@@ -55,8 +55,7 @@ GRID = (
 #: agents/hyperparams/*_v1*.yml (SAC's and PPO's tuned with ``slider-chain tune``), about 1.7 CPU
 #: core-hours. The partial view of v1 is the same for every episode at reset, so its agents read
 #: the jump history (a stacked view): PPO and SAC (the full view's tuned settings), both of which
-#: find the best first swing; RecurrentPPO,
-#: -61 % of the gap on v0, is not in the grid.
+#: find the best first swing; RecurrentPPO, -61 % of the gap on v0, is not in the grid.
 GRID_V1 = (
     ("random_unjam_v1", "sac", "full"),
     ("random_position_v1", "sac", "full"),

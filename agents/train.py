@@ -15,8 +15,8 @@ What ``train`` does:
 3. The eval env: ``SB3VecEnv`` with ``start_order=BankOrder(eval_bank, eval_start, ...)`` (sub-env
    i of K plays entries eval_start + i, + i + K, ...; every evaluation replays the same
    ``n_eval_episodes``; eval_start None: 384 where the context varies, so that monitoring never
-   plays the reported held-out entries 0-383, else 0), with the training statistics copied in at each evaluation,
-   ``training=False`` and ``norm_reward=False``. It monitors only: the reported model is the
+   plays the reported held-out entries 0-383, else 0), with the training statistics copied in at
+   each evaluation, ``training=False`` and ``norm_reward=False``. It monitors only: the reported model is the
    final one (``model.zip``); ``best/best_model.zip`` is kept for inspection.
 4. Not resumable (default): ``HeatEvalCallback`` (SB3's ``EvalCallback`` with each episode's heat
    and success, ``<out>/eval/heat.npz``) every ``eval_freq`` steps and checkpoints (model +
@@ -75,8 +75,8 @@ from stable_baselines3.common.vec_env import VecMonitor, VecNormalize, sync_envs
 from slider_env.sb3 import BankOrder, SB3VecEnv
 
 from . import task_spec
-from .config import (ALGOS, EVAL_START_VARYING, RUN_KEYS, Args, check_run_dir, clear_run_dir, hyperparams_path, is_complete,
-                     latest_checkpoint, load_hyperparams, run_record)
+from .config import (ALGOS, EVAL_START_VARYING, RUN_KEYS, Args, check_run_dir, clear_run_dir, hyperparams_path,
+                     is_complete, latest_checkpoint, load_hyperparams, run_record)
 
 ALGO_CLASSES = {"ppo": PPO, "sac": SAC, "ppo_lstm": RecurrentPPO}
 #: Smallest values of integer hyperparameters (SB3 asserts on some, fails later on others).
@@ -359,9 +359,10 @@ def train(args: Args) -> dict:
     # -- arguments, hyperparameters and the run directory
     if args.algo not in ALGOS:
         raise ValueError(f"algo must be one of {ALGOS}, got {args.algo!r}")
-    env_id = task_spec(args.task).env_id
+    spec = task_spec(args.task)
+    env_id = spec.env_id
     if args.eval_start is None:
-        args = _with(args, eval_start=EVAL_START_VARYING if task_spec(args.task).varies else 0)
+        args = _with(args, eval_start=EVAL_START_VARYING if spec.varies else 0)
     if args.observation not in ("full", "partial"):
         raise ValueError(f"observation must be 'full' or 'partial', got {args.observation!r}")
     hp_file = args.hyperparams or hyperparams_path(args.algo, args.task, args.observation)

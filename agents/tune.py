@@ -19,7 +19,7 @@ import json
 from pathlib import Path
 
 from . import task_spec
-from .config import EVAL_START_VARYING, Args, hyperparams_path, load_hyperparams
+from .config import Args, hyperparams_path, load_hyperparams
 
 #: The search space of each algorithm: name -> (kind, arguments).
 SPACES = {
@@ -83,7 +83,7 @@ def tune(algo: str, task: str, trials: int, timesteps: int, out: str, seed: int 
         o = overrides_of(algo, values, base)
         run = train(Args(algo=algo, task=task, observation=observation, seed=seed, total_timesteps=timesteps,
                          overrides=o, out=str(out_dir / f"trial{trial.number}"), eval_freq=timesteps,
-                         eval_start=EVAL_START_VARYING if spec.varies else 0, checkpoint_freq=0, progress_bar=False, force=True,
+                         checkpoint_freq=0, progress_bar=False, force=True,
                          torch_threads=1, numba_threads=1))
         s = score(run["last_eval"])
         records.append({"trial": trial.number, "values": values, "overrides": o, "score": s,
