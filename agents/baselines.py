@@ -36,7 +36,7 @@ Searches on the first ``n_train`` / ``n_rules`` entries of the train bank (``GRI
 context and env task): ``best_fixed`` (2A on ``fixed``, refined by ``fixed_refine`` over +-1 step
 around the best when set), ``tune_oracle`` (c on ``oracle``, extended by ``oracle_below`` when the
 best is its lowest), ``tune_rule`` (the specs of a rule: eq11 safety; tension gain x safety; probe
-first swing x safety; start-theta k x safety), and ``per_state_bound`` (each state's best fixed
+first swing x safety x growth; start-theta k x safety), and ``per_state_bound`` (each state's best fixed
 amplitude on ``per_state``, x the state's 2A* when ``per_state_relative``, refined by
 ``per_state_refine`` around its best: a bound, as it has seen every amplitude's outcome). Every
 selection (``select_best``): the highest success rate (within a tolerance), then the lowest mean
@@ -94,6 +94,7 @@ class SearchGrids:
     oracle_below: tuple
     probe_first: tuple
     probe_safety: tuple = (0.6, 0.8, 1.0, 1.2, 1.4, 1.7, 2.0)
+    probe_growth: tuple = (PROBE_GROWTH,)
     theta_k: tuple = (0.98, 1.0, 1.02)
     theta_safety: tuple = (0.6, 0.8, 0.9, 1.0, 1.1, 1.2, 1.4, 1.6, 1.8, 2.0)
     tension_gain: tuple = (0.0, 0.5, 1.0)
@@ -123,6 +124,13 @@ GRIDS[("box", "unjam")] = SearchGrids(512, 256, _steps(0.0100, 1e-4, 101), 1e-5,
 GRIDS[("box", "position")] = SearchGrids(512, 256, _steps(0.0040, 1.5e-4, 121), 1e-5, _steps(1.04, 0.01, 77, 4),
                                          True, 0.0005, _steps(0.70, 0.02, 51, 3), _ORACLE["position"],
                                          _steps(0.98, 0.005, 12, 4), _PROBE_FIRST["position"])
+# the probing rule from a settled position start: near the onset the chain moves in bursts of up
+# to ~7 distance units from swings 1 % apart, so it creeps up in small steps from a small first
+# swing and aims short (a first search on 0.002-0.004 x 0.2-1.0 x growth 1.01-1.15 peaked at its
+# small-growth, small-safety, large-first-swing edges: growth 1.04 / 1.08 / 1.15 landed at most
+# 80 / 70 / 59 % of the tuning states, safety 0.8 / 1.0 77 / 71 %; this grid extends those edges)
+_SETTLED_PROBE = {"probe_first": _steps(0.0025, 0.0005, 6, 5), "probe_safety": (0.1, 0.15, 0.2, 0.3, 0.4, 0.5, 0.6),
+                  "probe_growth": (1.005, 1.01, 1.02, 1.04)}
 for _t in ("unjam", "position"):
     # the v0 randomised tables' planner bisected the reaching swing; the settled starts' searches
     # are dense (the grids above cover their amplitudes: one swing from theta = 0 unjams at 2A =
@@ -131,11 +139,12 @@ for _t in ("unjam", "position"):
     GRIDS[("box-settled", _t)] = replace(GRIDS[("box", _t)], planner={},
                                          ladder_first=_steps(0.0110, 5e-4, 15) if _t == "unjam" else _steps(0.004, 1e-3, 13),
                                          # position episodes cost ~3x unjam's: the supervised fit on 1024 entries
-                                         # and the oracle's multiple on a grid of step 0.02 (v0: 0.005), not
-                                         # extended below 1.04 (sub-critical creep: long episodes)
+                                         # and the oracle's multiple on a grid of step 0.02 (v0: 0.005),
+                                         # extended down to 0.84 when its best is 1.04
                                          n_supervised=2048 if _t == "unjam" else 1024,
                                          **({} if _t == "unjam" else {"oracle": _steps(1.04, 0.02, 39, 4),
-                                                                      "oracle_below": ()}))
+                                                                      "oracle_below": _steps(0.84, 0.02, 10, 4),
+                                                                      **_SETTLED_PROBE}))
 
 
 def grids_of(task: str) -> SearchGrids:
@@ -1095,8 +1104,8 @@ def rule_specs(task: str, rule: str) -> tuple[list, dict]:
                 for q in g.ladder_growth], {"observation": "partial"}
     C = train_C(task)
     if rule == "probe":
-        return [{"policy": "probe", "first_swing": f, "safety": s, "growth": PROBE_GROWTH, "C": C}
-                for f in g.probe_first for s in g.probe_safety], {"observation": "partial"}
+        return [{"policy": "probe", "first_swing": f, "safety": s, "growth": q, "C": C}
+                for f in g.probe_first for s in g.probe_safety for q in g.probe_growth], {"observation": "partial"}
     if rule == "start-theta":
         return [{"policy": "start-theta", "safety": s, "k": k, "C": C}
                 for k in g.theta_k for s in g.theta_safety], {"observation": "partial"}

@@ -10,7 +10,8 @@ Policy specs (``LABEL=SPEC`` sets the row's label; tuned values come from ``base
 on the train bank, cached): ``fixed:<2A>``; ``best-fixed[:<tol>]`` (with a tolerance: the cheapest
 amplitude within ``tol`` of the highest success rate); ``oracle[:<c>]`` (c x 2A*);
 ``eq11[:<safety>]`` (alias ``eq11-true``); ``tension[:<gain>:<safety>]`` (one-point contexts);
-``probe[:<first_swing>:<safety>]`` and ``start-theta[:<k>:<safety>]`` (partial observation);
+``probe[:<first_swing>:<safety>[:<growth>]]`` (growth by default ``B.PROBE_GROWTH``) and
+``start-theta[:<k>:<safety>]`` (partial observation);
 ``per-state`` (the per-state bound); ``planner`` (the simulator planner, a ceiling); ``PATH.zip``
 (a saved model, on the env kwargs of its run.json without ``bank_file``; a glob pools seeds into
 one row). Every spec is checked (``check_policy_spec``) before the first one is tuned or run.
@@ -59,19 +60,24 @@ SPECS = {
     "fixed": [("two_amp", "2A", 0.0, False)], "best-fixed": [("tol", "the success tolerance", 0.0, False)],
     "oracle": [("c", "c", 0.0, True)], "eq11": [("safety", "the safety factor", 0.0, True)],
     "tension": [("gain", "the gain", 0.0, False), ("safety", "the safety factor", 0.0, True)],
-    "probe": [("first_swing", "the first swing", 0.0, True), ("safety", "the safety factor", 0.0, True)],
+    "probe": [("first_swing", "the first swing", 0.0, True), ("safety", "the safety factor", 0.0, True),
+              ("growth", "the growth", 1.0, True)],
     "start-theta": [("k", "k", 0.0, True), ("safety", "the safety factor", 0.0, True)], "per-state": [], "planner": [],
     "ladder": [("first", "the first 2A", 0.0, True), ("growth", "the growth", 1.0, False)], "supervised": [],
     "model": [],
 }
 LABELS = {"oracle": "context oracle ({c:g} x 2A*)", "eq11": "eq. 11{how} (safety {safety:g})",
           "tension": "tension heuristic (gain {gain:g}, safety {safety:g})",
-          "probe": "probing rule (first swing {milli:g}e-3, safety {safety:g})",
+          "probe": "probing rule (first swing {milli:g}e-3, safety {safety:g}{grow})",
           "start-theta": "start-theta rule (k {k:g}, safety {safety:g})",
           "ladder": "escalation ladder (first 2A {milli2:g}e-3, growth {growth:g})"}
+#: Trailing numbers a spec may leave out, with their values then: probe:<first>:<safety> swings
+#: ``B.PROBE_GROWTH`` times larger while nothing creeps.
+OPTIONAL = {"probe": {"growth": B.PROBE_GROWTH}}
 ALIASES = {"eq11-true": "eq11"}
 _HELP = ("use fixed:<2A>, best-fixed[:<tol>], oracle[:<c>], eq11[:<safety>], tension[:<gain>:<safety>], "
-         "probe[:<first_swing>:<safety>], start-theta[:<k>:<safety>], ladder[:<first>:<growth>], supervised, "
+         "probe[:<first_swing>:<safety>[:<growth>]], start-theta[:<k>:<safety>], ladder[:<first>:<growth>], "
+         "supervised, "
          "model, per-state, planner or PATH.zip (a glob pools seeds)")
 
 
@@ -105,8 +111,10 @@ def check_policy_spec(spec: str, task: str | None = None, flag: str = "policy") 
     if head not in SPECS:
         raise ValueError(f"{flag}: unknown policy {spec!r}: {_HELP}")
     args = SPECS[head]
-    if len(parts) not in ({0, len(args)} if head != "fixed" else {1}):
+    n_opt = len(OPTIONAL.get(head, ()))
+    if len(parts) not in ({0, len(args) - n_opt, len(args)} if head != "fixed" else {1}):
         raise ValueError(f"{flag} {spec!r}: {head} takes {len(args)} number(s) after ':'" +
+                         (f" (or the first {len(args) - n_opt})" if n_opt else "") +
                          ("" if head == "fixed" else " or none"))
     for text, (_, what, low, low_open) in zip(parts, args):
         try:
@@ -149,13 +157,15 @@ def parse_policy(spec: str, task: str, use_cache: bool = True, progress: bool = 
     elif head in LABELS:  # a rule: its spec from the numbers, or tuned
         specs, env_kwargs = B.rule_specs(task, head)
         if nums:
-            p = {**specs[0], **{a[0]: x for a, x in zip(SPECS[head], nums)}}
+            p = {**specs[0], **OPTIONAL.get(head, {}), **{a[0]: x for a, x in zip(SPECS[head], nums)}}
         else:
             res = B.tune_oracle(task, **kw) if head == "oracle" else B.tune_rule(task, head, **kw)
             p, info = res.best if head != "oracle" else {**specs[0], "c": res.best}, {"search": res.to_dict()}
         pols = [p]
         default = LABELS[head].format(**p, milli=1e3 * p.get("first_swing", 0.0), milli2=1e3 * p.get("first", 0.0),
-                                      how=", true parameters" if ts.varies else " feedback")
+                                      how=", true parameters" if ts.varies else " feedback",
+                                      grow="" if p.get("growth", B.PROBE_GROWTH) == B.PROBE_GROWTH
+                                      else f", growth {p['growth']:g}")
     elif head == "model":
         from .model_based import fit
 

@@ -150,9 +150,12 @@ def test_random_position_v1_rows():
     """The v1 position table's unperturbed episodes (replica 0): the rules, a learned seed of each
     learned row, the bound and the ceiling."""
     t = "random_position_v1"
+    pr = tuned(t, "probe")
+    assert B.train_C(t) == pr["C"]
     check(t, [(f"fixed:{tuned(t, 'best-fixed')['two_amp']}", "best-fixed", 0, True),
               (f"oracle:{tuned(t, 'oracle')['c']}", "oracle", 0, True),
               (f"eq11:{tuned(t, 'eq11')['safety']}", "eq11", 0, True),
+              (f"probe:{pr['first_swing']}:{pr['safety']}:{pr['growth']}", "probe", 0, True),
               (model("random_position_v1_sac_full_s1"), "agents/models/random_position_v1_sac_full_s*/model.zip", 0, False)],
           n_states=2, n_extrap=1)
     check(t, [("per-state", "per-state", 0, True), ("planner", "planner", 0, True)], n_states=1, n_extrap=1)

@@ -308,3 +308,20 @@ def test_demo_refuses_an_unwritable_out_before_any_work(tmp_path):
     blocker.write_text("x")
     rc, out, err = cli(["demo", "--out", str(blocker / "sub")])
     assert rc == 2 and "--out" in err and "Traceback" not in err
+
+
+def test_probe_spec_takes_its_growth_or_leaves_it_at_the_default():
+    """probe:<first>:<safety> keeps the default growth; a third number sets it (> 1); the label
+    names a growth that is not the default."""
+    from slider_chain_agents import baselines as B
+    from slider_chain_agents.evaluate import check_policy_spec, parse_policy
+
+    two = parse_policy("probe:0.003:0.5", "random_position_v1")
+    three = parse_policy("probe:0.003:0.5:1.01", "random_position_v1")
+    assert two["policies"][0]["growth"] == B.PROBE_GROWTH and three["policies"][0]["growth"] == 1.01
+    assert two["label"] == "probing rule (first swing 3e-3, safety 0.5)"
+    assert three["label"] == "probing rule (first swing 3e-3, safety 0.5, growth 1.01)"
+    for bad, what in [("probe:0.003:0.5:1", "the growth must be a finite number > 1"),
+                      ("probe:0.003", "probe takes 3 number"), ("probe:0.003:0.5:1.1:2", "probe takes 3 number")]:
+        with pytest.raises(ValueError, match=what):
+            check_policy_spec(bad)

@@ -178,9 +178,11 @@ def test_searches_select_on_their_tables(monkeypatch):
     assert eq.best["safety"] in (0.8, 1.2) and eq.n_states == 4 and eq.extra["env_kwargs"] == {"context_obs": True}
     j = eq.grid.index(eq.best)
     assert eq.success_rate[j] == max(eq.success_rate)
-    _grids(monkeypatch, task, probe_first=(0.007, 0.011), probe_safety=(1.0,))
+    _grids(monkeypatch, task, probe_first=(0.007, 0.011), probe_safety=(1.0,), probe_growth=(1.05, 1.15))
     pr = B.tune_rule(task, "probe")
-    assert pr.best["first_swing"] in (0.007, 0.011)
+    assert [(g["first_swing"], g["growth"]) for g in pr.grid] == [(0.007, 1.05), (0.007, 1.15), (0.011, 1.05),
+                                                                  (0.011, 1.15)]
+    assert pr.best["first_swing"] in (0.007, 0.011) and pr.best["growth"] in (1.05, 1.15)
     assert pr.best_mean_heat == min(pr.mean_heat) or pr.best_success_rate == max(pr.success_rate)
     with pytest.raises(ValueError, match="known physical parameters"):
         B.tune_rule(task, "tension")
