@@ -5,7 +5,7 @@ PIP    := $(PY) -m pip
 STAMP  := $(VENV)/.installed
 OUT    ?= demo_out
 
-.PHONY: setup demo test test-slow bench profile reproduce-full reproduce-report agents-train agents-evaluate agents-random-train agents-random-evaluate agents-v1-train agents-v1-evaluate clean-cache clean
+.PHONY: setup demo test test-slow bench profile reproduce-full reproduce-report agents-train agents-evaluate agents-random-train agents-random-evaluate agents-v1-train agents-v1-imitate agents-v1-evaluate clean-cache clean
 
 setup: $(STAMP)
 
@@ -114,11 +114,22 @@ agents-v1-train: setup
 	NUMBA_NUM_THREADS=1 $(VENV)/bin/slider-chain train-grid --grid v1 --out runs/v1 --workers 2 --engine $(ENGINE) \
 	  $(if $(ADDRESS),--address $(ADDRESS)) --models agents/models
 
+# The v1 imitation students (agents/models/random_position_v1_imitate_*): the planner's (BC on
+# 512 train entries; BC + one DAgger round on 128) and the probing rule's (two stacked,
+# standardised observations, BC + 3 DAgger rounds on 512 entries, whole episodes labelled; 3 seeds).
+agents-v1-imitate: setup
+	NUMBA_NUM_THREADS=1 $(VENV)/bin/slider-chain imitate --task random_position_v1 --n-states 512 --dagger 0 \
+	  --seed 1 --workers 2 --out agents/models/random_position_v1_imitate_bc_s1
+	NUMBA_NUM_THREADS=1 $(VENV)/bin/slider-chain imitate --task random_position_v1 --n-states 128 --dagger 1 \
+	  --seed 1 --workers 2 --out agents/models/random_position_v1_imitate_dagger_s1
+	for s in 1 2 3; do NUMBA_NUM_THREADS=1 $(VENV)/bin/slider-chain imitate --task random_position_v1 --expert probe \
+	  --frame-stack 2 --norm-obs --n-states 512 --dagger 3 --label-steps 200 --epochs 100 --seed $$s --workers 2 \
+	  --out agents/models/random_position_v1_imitate_probe_s$$s || exit 1; done
+
 # The v1 tables (agents/results/random_*_v1_table.md): every baseline (the supervised one and the
 # ladder included), the model-based agent, the learned rows (3 seeds pooled), the bound and the
 # ceiling, each (state, policy) at 3 replicas with perturbed actions; the leak report; the curves.
-# Position: the first 128 extrapolation entries and no probing rule (its episodes are long and it
-# was the weakest rule on v0: 55 % success), to keep the table within a few core-hours.
+# Position: the first 128 extrapolation entries, to keep the table within a few core-hours.
 agents-v1-evaluate: setup
 	NUMBA_NUM_THREADS=1 $(VENV)/bin/slider-chain evaluate --task random_unjam_v1 --out agents/results --workers 2 --replicas 3 \
 	  --policy best-fixed --policy oracle --policy eq11 --policy probe --policy ladder --policy supervised --policy model \
@@ -131,6 +142,7 @@ agents-v1-evaluate: setup
 	  --policy model --policy "SAC full=agents/models/random_position_v1_sac_full_s*/model.zip" \
 	  --policy "imitation, BC (512 entries)=agents/models/random_position_v1_imitate_bc_s1/model.zip" \
 	  --policy "imitation, BC + DAgger (128 entries)=agents/models/random_position_v1_imitate_dagger_s1/model.zip" \
+	  --policy "imitation of the probing rule (2 frames)=agents/models/random_position_v1_imitate_probe_s*/model.zip" \
 	  --policy per-state --policy planner
 	$(VENV)/bin/slider-chain leak --task random_unjam --task random_unjam_v1 --task random_position_v1 \
 	  --amplitude random_unjam_v1 random_position_v1 \

@@ -261,33 +261,44 @@ def register_model(sub) -> None:
 
 
 def register_imitate(sub) -> None:
-    """``slider-chain imitate``: ``imitate.imitate`` (behaviour cloning and DAgger of the planner)."""
+    """``slider-chain imitate``: ``imitate.imitate`` (behaviour cloning and DAgger of an expert)."""
 
     def cmd(a) -> int:
-        from .imitate import LABEL_STEPS, imitate
+        from .imitate import EPOCHS, LABEL_STEPS, imitate
 
         if a.label_steps is None:
             a.label_steps = LABEL_STEPS
+        if a.epochs is None:
+            a.epochs = EPOCHS
         check_int("--n-states", a.n_states, 1, 10**6)
         check_int("--dagger", a.dagger, 0, 20)
         check_int("--label-steps", a.label_steps, 1, 10**6)
+        check_int("--frame-stack", a.frame_stack, 1, 64)
+        check_int("--epochs", a.epochs, 1, 10**5)
         check_seed("--seed", a.seed)
         if a.workers is not None:
             check_int("--workers", a.workers, 1, 4096)
         check_output_dir("--out", a.out)
         r = imitate(a.task, a.out, a.n_states, a.dagger, a.seed, a.workers, progress=not a.quiet,
-                    label_steps=a.label_steps)
+                    label_steps=a.label_steps, expert=a.expert, frame_stack=a.frame_stack, norm_obs=a.norm_obs,
+                    epochs=a.epochs)
         print(f"wrote {a.out}/model.zip ({r['imitation']['rounds'][-1]['n_samples']} labels, "
               f"{r['wall_s'] / 60:.1f} min)")
         return 0
 
-    p = sub.add_parser("imitate", help="behaviour cloning and DAgger of the simulator planner (an SB3 policy)")
+    p = sub.add_parser("imitate", help="behaviour cloning and DAgger of an expert (an SB3 policy)")
     p.add_argument("--task", choices=_varying_tasks(), required=True)
+    p.add_argument("--expert", choices=("planner", "probe"), default="planner",
+                   help="the simulator planner (a ceiling) or the task's tuned probing rule (reads the observation)")
     p.add_argument("--n-states", type=int, default=512, help="first train entries")
     p.add_argument("--dagger", type=int, default=2, help="DAgger rounds after behaviour cloning")
     p.add_argument("--label-steps", type=int, default=None,
-                   help="half-cycles of each student episode the planner labels in a DAgger round "
+                   help="half-cycles of each student episode the expert labels in a DAgger round "
                         "(default imitate.LABEL_STEPS, 20)")
+    p.add_argument("--frame-stack", type=int, default=1, help="observations the student reads, oldest first")
+    p.add_argument("--norm-obs", action="store_true",
+                   help="standardise each observation by the behaviour-cloning data's mean and variance")
+    p.add_argument("--epochs", type=int, default=None, help="passes over the data per fit (default imitate.EPOCHS, 200)")
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--workers", type=int, default=None)
     p.add_argument("--out", default=f"{config.OUT_ROOT}/imitate")

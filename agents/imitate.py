@@ -1,27 +1,40 @@
-"""Imitation of the simulator planner: behaviour cloning, then DAgger, on an SB3 policy network.
+"""Imitation of an expert: behaviour cloning, then DAgger, on an SB3 policy network.
 
     slider-chain imitate --task random_position_v1 --n-states 512 --dagger 2
+    slider-chain imitate --task random_position_v1 --expert probe --frame-stack 2 --norm-obs
 
-The expert is ``baselines.SimulatorPlanner`` (it reads the simulator: a ceiling). Its labels are
-actions in the action space's units, for observations of the task's default (full) view:
+Experts (``EXPERTS``): "planner", ``baselines.SimulatorPlanner`` (it reads the simulator: a
+ceiling, and plans afresh from any state); "probe", the task's tuned probing rule
+(``baselines.tune_rule``, cached), which reads nothing but the observation, so a student that
+sees what it sees can match it: its swing follows the previous half-cycle's theta, which one
+full observation does not hold and two stacked ones do (``frame_stack`` 2). A rule keeps its own
+state (its estimate of 2A*, the previous theta) and follows the trajectory it labels, the
+student's included. Labels are actions in the action space's units, for observations of the
+task's default (full) view:
 
 1. behaviour cloning: the expert's own episodes from the first ``n_states`` train entries (every
    observation it met with the action it took);
 2. DAgger (``dagger`` rounds): the student's episodes from the same entries, every observation of
-   their first ``label_steps`` half-cycles labelled by the expert planning from that very state
-   (``get_state``), added to the data; after each round the student is fitted again on all of it.
+   their first ``label_steps`` half-cycles labelled by the expert (the planner planning from that
+   very state with ``get_state``; a rule with the state it carried along the student's
+   trajectory), added to the data; after each round the student is fitted again on all of it.
    The cap (default ``LABEL_STEPS``) bounds a round's cost: a student that under-swings crawls
-   sub-critically for up to the episode's 200 half-cycles, each label costs a plan, and the
-   crawl's later states repeat its first lesson ("swing larger"); the rest of a capped episode is
-   not played (it would add no label).
+   sub-critically for up to the episode's 200 half-cycles, each planner label costs a plan, and
+   the crawl's later states repeat its first lesson ("swing larger"); the rest of a capped
+   episode is not played (it would add no label).
 
 The student is an SB3 ``PPO`` ``MlpPolicy`` (the zoo's network shape, ``NET``) whose deterministic
-action (the Gaussian's mean) is fitted to the labels by mean squared error (Adam, ``EPOCHS`` over
-the data, minibatches of ``BATCH``; seeded), saved as ``model.zip`` with its ``run.json``
-(algo "ppo", the task, the data's size, wall and CPU time): ``slider-chain evaluate --policy
-PATH/model.zip`` evaluates it like any trained model. The labels are computed on the local pool
-(``workers``) and not cached: a run costs its expert's plans (``SimulatorPlanner``'s dense
-grids: ~1-3 s of simulation per plan).
+action (the Gaussian's mean) is fitted to the labels by mean squared error (Adam, ``epochs`` over
+the data, minibatches of ``BATCH``; seeded). Its input: the last ``frame_stack`` observations,
+oldest first, zeros before an episode's first (``VecFrameStack``'s layout); with ``norm_obs``
+each observation standardised first by the mean and variance of the behaviour-cloning data
+(fixed from then on; a ``vecnormalize.pkl`` beside the model: the jump entry of a sub-critical
+half-cycle, ~1e-3, is what the probing rule reads, and needs it). Saved as ``model.zip`` with its
+``run.json`` (algo "ppo", the task, "frame_stack", the data's size, wall and CPU time):
+``slider-chain evaluate --policy PATH/model.zip`` evaluates it like any trained model. The labels
+are computed on the local pool (``workers``) and not cached: a planner run costs its plans
+(``SimulatorPlanner``'s dense grids: ~1-3 s of simulation per plan); a rule's labels cost only
+its episodes.
 """
 
 from __future__ import annotations
@@ -45,26 +58,46 @@ LABEL_STEPS = 20
 EPOCHS = 200
 BATCH = 256
 LR = 1e-3
+EXPERTS = ("planner", "probe")
+
+
+def expert_spec(task: str, expert: str, workers=None) -> dict | None:
+    """The expert's policy spec: None for the planner (built per worker), else the task's tuned
+    rule (``baselines.tune_rule``)."""
+    if expert not in EXPERTS:
+        raise ValueError(f"expert must be one of {EXPERTS}, got {expert!r}")
+    return None if expert == "planner" else B.tune_rule(task, expert, workers=workers).best
 
 
 def _expert_chunk(item) -> list:
-    """Worker: (observation, expert action) pairs of episodes from train entries; ``student``
-    None: the expert's own episodes, else a model path whose episodes the expert labels."""
-    task, entries, student, planner_kw, label_steps = item
+    """Worker: (the last ``k`` raw observations, oldest first, None before the episode's first;
+    the expert's action) for episodes from train entries; ``student`` None: the expert's own
+    episodes, else a model path whose episodes the expert labels."""
+    task, entries, student, spec, planner_kw, label_steps, k = item
+    from .train import load_sb3_policy
+
     env = make_env(task)
-    expert = B.SimulatorPlanner(**planner_kw).bind(env)
-    pol = None if student is None else PPO.load(student, device="cpu")
+    follows = spec is not None     # a rule carries its state along the trajectory; the planner replans
+    expert = B.SimulatorPlanner(**planner_kw).bind(env) if spec is None else B.make_policy(spec, env, task)
+    pol = None if student is None else load_sb3_policy(student, task, {}, frame_stack=k)
     out = []
     try:
         for i in entries:
             obs, _ = env.reset(options={"bank": "train", "index": int(i)})
-            start = True
+            start, est, sst = True, None, None
+            past = [None] * (k - 1)
             for _ in range(label_steps):
-                # its own episodes: the expert plans at the start and follows its plan; the
-                # student's: the expert plans from every state the student reaches
-                a_exp, _ = expert.predict(obs, episode_start=np.array([start or student is not None]))
-                out.append((obs.astype(np.float32).tolist(), float(np.asarray(a_exp).reshape(-1)[0])))
-                a = a_exp if pol is None else pol.predict(obs, deterministic=True)[0]
+                # its own episodes: the planner plans at the start and follows its plan; the
+                # student's: it plans from every state the student reaches
+                first = np.array([start or (student is not None and not follows)])
+                a_exp, est = expert.predict(obs, state=est if follows else None, episode_start=first)
+                frames = [None if f is None else f.tolist() for f in past] + [obs.astype(np.float32).tolist()]
+                out.append((frames, float(np.asarray(a_exp).reshape(-1)[0])))
+                if pol is None:
+                    a = a_exp
+                else:
+                    a, sst = pol.predict(obs, state=sst, episode_start=np.array([start]), deterministic=True)
+                past = (past + [obs.astype(np.float32)])[1:] if k > 1 else past
                 obs, _, term, trunc, _ = env.step(np.asarray(a, dtype=np.float32).reshape(1))
                 start = False
                 if term or trunc:
@@ -74,28 +107,72 @@ def _expert_chunk(item) -> list:
     return out
 
 
-def _labels(task, entries, student, workers, progress, desc,
-            label_steps: int = LABEL_STEPS) -> tuple[np.ndarray, np.ndarray]:
+def _labels(task, entries, student, workers, progress, desc, label_steps: int = LABEL_STEPS,
+            spec: dict | None = None, frame_stack: int = 1) -> tuple[list, np.ndarray]:
+    """(frames per label, labels [n]): ``_expert_chunk`` over the pool."""
     from slider_env.parallel import parallel_map
 
     w = B.agent_workers(workers)
     parts = [p for p in np.array_split(np.array(entries), max(1, min(len(entries), 8 * w))) if len(p)]
-    # the expert's own episodes are short (1-2 plans); the cap applies to the student's
+    # the expert's own episodes end by themselves (the planner's in 1-2 plans, a rule's by the
+    # env's time limit); the cap applies to the student's
     steps = 10**9 if student is None else label_steps
-    items = [(task, p.tolist(), student, B.grids_of(task).planner, steps) for p in parts]
+    items = [(task, p.tolist(), student, spec, B.grids_of(task).planner, steps, frame_stack) for p in parts]
     res = parallel_map(_expert_chunk, items, workers=w, progress=progress, desc=desc, unit="chunk")
     pairs = [pr for r in res for pr in r]
-    return np.array([p[0] for p in pairs], dtype=np.float32), np.array([p[1] for p in pairs], dtype=np.float32)
+    return [p[0] for p in pairs], np.array([p[1] for p in pairs], dtype=np.float32)
 
 
-def _fit(model: PPO, X: np.ndarray, y: np.ndarray, seed: int) -> float:
+def obs_stats(frames: list) -> tuple[np.ndarray, np.ndarray]:
+    """Mean and variance of the newest observation of every label (the data's observations)."""
+    X = np.array([f[-1] for f in frames], dtype=np.float64)
+    return X.mean(axis=0), X.var(axis=0)
+
+
+def inputs(frames: list, norm=None) -> np.ndarray:
+    """The student's inputs [n, k x dim]: each frame standardised (``norm`` = (mean, var), as
+    ``VecNormalize.normalize_obs`` computes it with ``EPSILON`` and ``CLIP_OBS``) or raw, zeros
+    for a missing one (before the episode's first)."""
+    k, dim = len(frames[0]), len(frames[0][-1])
+    X = np.zeros((len(frames), k * dim), dtype=np.float32)
+    present = np.zeros((len(frames), k * dim), dtype=bool)
+    for n, fr in enumerate(frames):
+        for j, f in enumerate(fr):
+            if f is not None:
+                X[n, j * dim:(j + 1) * dim] = f
+                present[n, j * dim:(j + 1) * dim] = True
+    if norm is None:
+        return X
+    mean, var = np.tile(norm[0], k), np.tile(norm[1], k)
+    Z = np.clip((X - mean) / np.sqrt(var + EPSILON), -CLIP_OBS, CLIP_OBS).astype(np.float32)
+    return np.where(present, Z, np.float32(0.0))
+
+
+#: ``VecNormalize``'s epsilon and clip of a standardised observation (a wide clip: a burst's jump
+#: is many standard deviations of the sub-critical jitter).
+EPSILON = 1e-8
+CLIP_OBS = 100.0
+
+
+def save_normalizer(path: Path, task: str, norm) -> None:
+    """A ``VecNormalize`` of the task's env with the fixed statistics ``norm``, at ``path``."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    venv = SB3VecEnv.from_id(task_spec(task).env_id, num_envs=1)
+    vn = VecNormalize(venv, training=False, norm_obs=True, norm_reward=False, clip_obs=CLIP_OBS, epsilon=EPSILON)
+    vn.obs_rms.mean, vn.obs_rms.var = np.asarray(norm[0], np.float64), np.asarray(norm[1], np.float64)
+    vn.save(str(path))
+    venv.close()
+
+
+def _fit(model: PPO, X: np.ndarray, y: np.ndarray, seed: int, epochs: int = EPOCHS) -> float:
     """Fit the policy's deterministic action to y by MSE; returns the final loss."""
     pol = model.policy
     opt = torch.optim.Adam(pol.parameters(), lr=LR)
     g = torch.Generator().manual_seed(seed)
     Xt, yt = torch.as_tensor(X), torch.as_tensor(y).reshape(-1, 1)
     loss = torch.tensor(0.0)
-    for _ in range(EPOCHS):
+    for _ in range(epochs):
         perm = torch.randperm(len(Xt), generator=g)
         for k in range(0, len(Xt), BATCH):
             b = perm[k:k + BATCH]
@@ -108,11 +185,19 @@ def _fit(model: PPO, X: np.ndarray, y: np.ndarray, seed: int) -> float:
 
 
 def imitate(task: str, out: str, n_states: int = 512, dagger: int = 2, seed: int = 1, workers=None,
-            progress: bool = False, log=print, label_steps: int = LABEL_STEPS) -> dict:
-    """Behaviour cloning of the planner, then ``dagger`` DAgger rounds (module docstring)."""
+            progress: bool = False, log=print, label_steps: int = LABEL_STEPS, expert: str = "planner",
+            frame_stack: int = 1, norm_obs: bool = False, epochs: int = EPOCHS) -> dict:
+    """Behaviour cloning of ``expert``, then ``dagger`` DAgger rounds (module docstring)."""
+    from stable_baselines3.common.vec_env import VecFrameStack
+
     from slider_env.checks import check_int
 
     check_int("label_steps", label_steps, 1, 10**6)
+    check_int("frame_stack", frame_stack, 1, 64)
+    check_int("epochs", epochs, 1, 10**5)
+    if not isinstance(norm_obs, bool):
+        raise ValueError(f"norm_obs must be a bool, got {norm_obs!r}")
+    spec_e = expert_spec(task, expert, workers)
     torch.manual_seed(seed)
     torch.set_num_threads(1)
     spec = task_spec(task)
@@ -120,24 +205,37 @@ def imitate(task: str, out: str, n_states: int = 512, dagger: int = 2, seed: int
     o.mkdir(parents=True, exist_ok=True)
     t0, c0 = time.perf_counter(), time.process_time()
     entries = list(range(n_states))
-    X, y = _labels(task, entries, None, workers, progress, f"imitate: the planner's episodes ({task})")
+    F, y = _labels(task, entries, None, workers, progress, f"imitate: the {expert}'s episodes ({task})",
+                   spec=spec_e, frame_stack=frame_stack)
+    norm = obs_stats(F) if norm_obs else None
+    X = inputs(F, norm)
     venv = SB3VecEnv.from_id(spec.env_id, num_envs=1)
-    model = PPO("MlpPolicy", venv, seed=seed, device="cpu",
-                policy_kwargs={"net_arch": {"pi": NET, "vf": NET}, "log_std_init": -3.5})
-    rounds = [{"round": 0, "n_samples": int(len(y)), "loss": _fit(model, X, y, seed)}]
+    model = PPO("MlpPolicy", VecFrameStack(venv, frame_stack) if frame_stack > 1 else venv, seed=seed,
+                device="cpu", policy_kwargs={"net_arch": {"pi": NET, "vf": NET}, "log_std_init": -3.5})
+    rounds = [{"round": 0, "n_samples": int(len(y)), "loss": _fit(model, X, y, seed, epochs)}]
     log(f"  behaviour cloning: {len(y)} labels, loss {rounds[-1]['loss']:.2e}")
-    for r in range(1, dagger + 1):
+
+    def save():
         model.save(o / "model.zip")
-        Xr, yr = _labels(task, entries, str(o / "model.zip"), workers, progress,
-                         f"imitate: DAgger round {r}, the student's episodes labelled ({task})", label_steps)
-        X, y = np.concatenate([X, Xr]), np.concatenate([y, yr])
-        rounds.append({"round": r, "n_samples": int(len(y)), "loss": _fit(model, X, y, seed + r)})
+        if norm is not None:
+            save_normalizer(o / "vecnormalize.pkl", task, norm)
+        else:  # a directory's earlier run must not lend its statistics to this student
+            (o / "vecnormalize.pkl").unlink(missing_ok=True)
+
+    for r in range(1, dagger + 1):
+        save()
+        Fr, yr = _labels(task, entries, str(o / "model.zip"), workers, progress,
+                         f"imitate: DAgger round {r}, the student's episodes labelled ({task})", label_steps,
+                         spec_e, frame_stack)
+        X, y = np.concatenate([X, inputs(Fr, norm)]), np.concatenate([y, yr])
+        rounds.append({"round": r, "n_samples": int(len(y)), "loss": _fit(model, X, y, seed + r, epochs)})
         log(f"  DAgger round {r}: {len(yr)} new labels, {len(y)} in all, loss {rounds[-1]['loss']:.2e}")
-    model.save(o / "model.zip")
+    save()
     run = {"args": {"algo": "ppo", "task": task, "observation": "full", "seed": seed}, "env_id": spec.env_id,
-           "env_kwargs": {}, "imitation": {"expert": "planner", "n_states": n_states, "dagger": dagger,
-                                           "label_steps": label_steps,
-                                           "rounds": rounds, "net": NET, "epochs": EPOCHS, "batch": BATCH, "lr": LR},
+           "env_kwargs": {}, "frame_stack": frame_stack,
+           "imitation": {"expert": expert, "expert_spec": spec_e, "n_states": n_states, "dagger": dagger,
+                         "label_steps": label_steps, "frame_stack": frame_stack, "norm_obs": norm_obs,
+                         "rounds": rounds, "net": NET, "epochs": epochs, "batch": BATCH, "lr": LR},
            "wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0, "completed": True}
     (o / "run.json").write_text(json.dumps(run, indent=1))
     venv.close()

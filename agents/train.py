@@ -526,17 +526,37 @@ def _versions() -> dict:
 # ---------------------------------------------------------------------------------- loading
 class SB3Policy:
     """An SB3 model whose ``predict`` normalises the raw observation with the saved
-    ``VecNormalize`` statistics (training off) and acts deterministically."""
+    ``VecNormalize`` statistics (training off) and acts deterministically.
 
-    def __init__(self, model, vecnormalize=None, path: str = ""):
+    ``frame_stack`` k > 1 (a run.json's "frame_stack"): the model reads the last k normalised
+    observations concatenated, oldest first, zeros before the episode's first (SB3's
+    ``VecFrameStack``); the stack is the SB3 ``state`` that ``predict`` returns and takes back
+    ([K, k x dim], cleared on ``episode_start``)."""
+
+    def __init__(self, model, vecnormalize=None, path: str = "", frame_stack: int = 1):
         self.model, self.vecnormalize, self.path = model, vecnormalize, path
         self.name = type(model).__name__.lower()
+        if isinstance(frame_stack, bool) or not isinstance(frame_stack, int) or frame_stack < 1:
+            raise ValueError(f"frame_stack must be an integer >= 1, got {frame_stack!r}")
+        self.frame_stack = frame_stack
 
     def predict(self, obs, state=None, episode_start=None, deterministic: bool = True):
         o = np.asarray(obs, dtype=np.float32)
         if self.vecnormalize is not None:
             o = self.vecnormalize.normalize_obs(o).astype(np.float32)
-        return self.model.predict(o, state=state, episode_start=episode_start, deterministic=deterministic)
+        if self.frame_stack == 1:
+            return self.model.predict(o, state=state, episode_start=episode_start, deterministic=deterministic)
+        single = o.ndim == 1
+        ob = o[None, :] if single else o
+        K, d = ob.shape
+        width = self.frame_stack * d
+        buf = np.zeros((K, width), np.float32) if state is None else \
+            np.array(state, dtype=np.float32).reshape(K, width)
+        if state is not None and episode_start is not None:
+            buf[np.asarray(episode_start, dtype=bool).reshape(K)] = 0.0
+        buf = np.concatenate([buf[:, d:], ob], axis=1)
+        action, _ = self.model.predict(buf[0] if single else buf, deterministic=deterministic)
+        return action, buf
 
 
 def find_vecnormalize(model_path: str) -> str | None:
@@ -570,9 +590,11 @@ def algo_of(path: str) -> str | None:
         return None
 
 
-def load_sb3_policy(path: str, task: str | None = None, env_kwargs: dict | None = None) -> SB3Policy:
+def load_sb3_policy(path: str, task: str | None = None, env_kwargs: dict | None = None,
+                    frame_stack: int | None = None) -> SB3Policy:
     """A saved model with its ``VecNormalize`` statistics (module docstring), for the env kwargs it
-    was trained with (its run.json's) unless given."""
+    was trained with (its run.json's) unless given, reading ``frame_stack`` observations (its
+    run.json's "frame_stack", default 1, unless given)."""
     if not os.path.isfile(path):
         raise ValueError(f"no such model file {path!r}")
     algo = algo_of(path)
@@ -593,7 +615,7 @@ def load_sb3_policy(path: str, task: str | None = None, env_kwargs: dict | None 
         vn = VecNormalize.load(vn_path, SB3VecEnv.from_id(task_spec(task or run.get("args", {}).get(
             "task", "unjam")).env_id, 1, **kw))
         vn.training = vn.norm_reward = False
-    return SB3Policy(model, vn, path)
+    return SB3Policy(model, vn, path, run_summary(path).get("frame_stack", 1) if frame_stack is None else frame_stack)
 
 
 def learning_curves(run_dirs) -> list[dict]:

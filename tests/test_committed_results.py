@@ -156,7 +156,9 @@ def test_random_position_v1_rows():
               (f"oracle:{tuned(t, 'oracle')['c']}", "oracle", 0, True),
               (f"eq11:{tuned(t, 'eq11')['safety']}", "eq11", 0, True),
               (f"probe:{pr['first_swing']}:{pr['safety']}:{pr['growth']}", "probe", 0, True),
-              (model("random_position_v1_sac_full_s1"), "agents/models/random_position_v1_sac_full_s*/model.zip", 0, False)],
+              (model("random_position_v1_sac_full_s1"), "agents/models/random_position_v1_sac_full_s*/model.zip", 0, False),
+              (model("random_position_v1_imitate_probe_s2"),
+               "agents/models/random_position_v1_imitate_probe_s*/model.zip", 1, False)],
           n_states=2, n_extrap=1)
     check(t, [("per-state", "per-state", 0, True), ("planner", "planner", 0, True)], n_states=1, n_extrap=1)
 

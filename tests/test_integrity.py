@@ -325,3 +325,10 @@ def test_probe_spec_takes_its_growth_or_leaves_it_at_the_default():
                       ("probe:0.003", "probe takes 3 number"), ("probe:0.003:0.5:1.1:2", "probe takes 3 number")]:
         with pytest.raises(ValueError, match=what):
             check_policy_spec(bad)
+
+
+@pytest.mark.parametrize("flag,value", [("--frame-stack", "0"), ("--epochs", "0"), ("--label-steps", "0")])
+def test_imitate_refuses_bad_numbers_before_any_work(tmp_path, flag, value):
+    rc, out, err = cli(["imitate", "--task", "random_position_v1", "--expert", "probe", flag, value,
+                        "--out", str(tmp_path / "im")])
+    assert rc == 2 and flag in err and "Traceback" not in err and not (tmp_path / "im").exists()

@@ -107,16 +107,56 @@ def test_imitation_clones_the_planner_and_records_its_rounds(tmp_path):
     rounds = run["imitation"]["rounds"]
     assert [r["round"] for r in rounds] == [0, 1] and rounds[1]["n_samples"] > rounds[0]["n_samples"]
     assert json.loads((tmp_path / "bc" / "run.json").read_text())["completed"] is True
+    assert run["frame_stack"] == 1 and not (tmp_path / "bc" / "vecnormalize.pkl").exists()
     # the student reproduces the expert's first action on the states it was cloned on
-    X, y = I._labels(TASK, [0, 1], None, 1, False, "labels")
+    F, y = I._labels(TASK, [0, 1], None, 1, False, "labels")
+    X = I.inputs(F)
+    assert X.shape == (len(y), len(F[0][-1]))
     model = PPO.load(tmp_path / "bc" / "model.zip", device="cpu")
     a = model.predict(X, deterministic=True)[0].reshape(-1)
     assert np.abs(np.clip(a, -1, 1) - y).max() < 0.05
     # a DAgger round labels at most label_steps half-cycles of each student episode
-    Xs, _ = I._labels(TASK, [0, 1], str(tmp_path / "bc" / "model.zip"), 1, False, "labels", label_steps=1)
-    assert len(Xs) == 2
+    Fs, _ = I._labels(TASK, [0, 1], str(tmp_path / "bc" / "model.zip"), 1, False, "labels", label_steps=1)
+    assert len(Fs) == 2
     with pytest.raises(ValueError, match="label_steps"):
         I.imitate(TASK, str(tmp_path / "bad"), n_states=1, dagger=1, workers=1, label_steps=0)
+    with pytest.raises(ValueError, match="expert must be one of"):
+        I.imitate(TASK, str(tmp_path / "bad"), n_states=1, dagger=0, workers=1, expert="oracle")
+
+
+def test_imitating_the_probing_rule_stacks_what_the_evaluation_feeds(tmp_path, monkeypatch):
+    """A student of the probing rule on two stacked, standardised observations: the inputs it was
+    fitted on are, row by row, the stack its evaluation builds along the same episode; the rule
+    labels the student's states with the state it carried along them."""
+    from slider_chain_agents import imitate as I
+    from slider_chain_agents.train import load_sb3_policy
+
+    PTASK = "random_position_v1"
+    spec = {"policy": "probe", "first_swing": 0.004, "safety": 0.15, "growth": 1.005, "C": B.train_C(PTASK)}
+    monkeypatch.setattr(I, "expert_spec", lambda task, expert, workers=None: spec)
+    run = I.imitate(PTASK, str(tmp_path / "st"), n_states=2, dagger=1, workers=1, log=lambda *_: None,
+                    expert="probe", frame_stack=2, norm_obs=True, epochs=2, label_steps=3)
+    assert run["frame_stack"] == 2 and run["imitation"]["expert_spec"] == spec
+    path = str(tmp_path / "st" / "model.zip")
+    pol = load_sb3_policy(path, PTASK)
+    assert pol.frame_stack == 2 and pol.vecnormalize is not None
+    norm = (pol.vecnormalize.obs_rms.mean, pol.vecnormalize.obs_rms.var)
+    F, y = I._labels(PTASK, [0], path, 1, False, "labels", label_steps=3, spec=spec, frame_stack=2)
+    env = make_env(PTASK)
+    obs, _ = env.reset(options={"bank": "train", "index": 0})
+    rule = B.make_policy(spec, env, PTASK)
+    state, est, start, stacks, labels = None, None, np.ones(1, bool), [], []
+    for _ in range(len(F)):
+        a_rule, est = rule.predict(obs, state=est, episode_start=start)
+        labels.append(float(a_rule[0]))
+        a, state = pol.predict(obs, state=state, episode_start=start)
+        stacks.append(state[0].copy())
+        start = np.zeros(1, bool)
+        obs, _, term, trunc, _ = env.step(np.asarray(a, np.float32).reshape(1))
+        if term or trunc:
+            break
+    assert np.array_equal(I.inputs(F, norm), np.array(stacks)) and labels == y.tolist()
+    assert not np.any(I.inputs(F, norm)[0, :len(F[0][-1])])     # zeros before the episode's first
 
 
 def test_tuning_writes_its_study_and_a_usable_hyperparameter_file(tmp_path):
