@@ -77,8 +77,7 @@ OPTIONAL = {"probe": {"growth": B.PROBE_GROWTH}}
 ALIASES = {"eq11-true": "eq11"}
 _HELP = ("use fixed:<2A>, best-fixed[:<tol>], oracle[:<c>], eq11[:<safety>], tension[:<gain>:<safety>], "
          "probe[:<first_swing>:<safety>[:<growth>]], start-theta[:<k>:<safety>], ladder[:<first>:<growth>], "
-         "supervised, "
-         "model, per-state, planner or PATH.zip (a glob pools seeds)")
+         "supervised, model, per-state, planner or PATH.zip (a glob pools seeds)")
 
 
 # ---------------------------------------------------------------------------------- specs
