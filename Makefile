@@ -114,14 +114,14 @@ agents-v1-train: setup
 	NUMBA_NUM_THREADS=1 $(VENV)/bin/slider-chain train-grid --grid v1 --out runs/v1 --workers 2 --engine $(ENGINE) \
 	  $(if $(ADDRESS),--address $(ADDRESS)) --models agents/models
 
-# The v1 imitation students (agents/models/random_position_v1_imitate_*): the planner's (BC on
-# 512 train entries; BC + one DAgger round on 128) and the probing rule's (two stacked,
-# standardised observations, BC + 3 DAgger rounds on 512 entries, whole episodes labelled; 3 seeds).
+# The v1 imitation students (agents/models/random_position_v1_imitate_*, 3 seeds each): the
+# planner's (BC on 512 train entries; BC + one DAgger round on 128) and the probing rule's (two
+# stacked, standardised observations, BC + 3 DAgger rounds on 512 entries, whole episodes labelled).
 agents-v1-imitate: setup
-	NUMBA_NUM_THREADS=1 $(VENV)/bin/slider-chain imitate --task random_position_v1 --n-states 512 --dagger 0 \
-	  --seed 1 --workers 2 --out agents/models/random_position_v1_imitate_bc_s1
-	NUMBA_NUM_THREADS=1 $(VENV)/bin/slider-chain imitate --task random_position_v1 --n-states 128 --dagger 1 \
-	  --seed 1 --workers 2 --out agents/models/random_position_v1_imitate_dagger_s1
+	for s in 1 2 3; do NUMBA_NUM_THREADS=1 $(VENV)/bin/slider-chain imitate --task random_position_v1 --n-states 512 \
+	  --dagger 0 --seed $$s --workers 2 --out agents/models/random_position_v1_imitate_bc_s$$s || exit 1; \
+	  NUMBA_NUM_THREADS=1 $(VENV)/bin/slider-chain imitate --task random_position_v1 --n-states 128 --dagger 1 \
+	  --seed $$s --workers 2 --out agents/models/random_position_v1_imitate_dagger_s$$s || exit 1; done
 	for s in 1 2 3; do NUMBA_NUM_THREADS=1 $(VENV)/bin/slider-chain imitate --task random_position_v1 --expert probe \
 	  --frame-stack 2 --norm-obs --n-states 512 --dagger 3 --label-steps 200 --epochs 100 --seed $$s --workers 2 \
 	  --out agents/models/random_position_v1_imitate_probe_s$$s || exit 1; done
@@ -140,8 +140,8 @@ agents-v1-evaluate: setup
 	NUMBA_NUM_THREADS=1 $(VENV)/bin/slider-chain evaluate --task random_position_v1 --out agents/results --workers 2 --replicas 3 \
 	  --n-extrap 128 --policy best-fixed --policy oracle --policy eq11 --policy probe --policy supervised \
 	  --policy model --policy "SAC full=agents/models/random_position_v1_sac_full_s*/model.zip" \
-	  --policy "imitation, BC (512 entries)=agents/models/random_position_v1_imitate_bc_s1/model.zip" \
-	  --policy "imitation, BC + DAgger (128 entries)=agents/models/random_position_v1_imitate_dagger_s1/model.zip" \
+	  --policy "imitation, BC (512 entries)=agents/models/random_position_v1_imitate_bc_s*/model.zip" \
+	  --policy "imitation, BC + DAgger (128 entries)=agents/models/random_position_v1_imitate_dagger_s*/model.zip" \
 	  --policy "imitation of the probing rule (2 frames)=agents/models/random_position_v1_imitate_probe_s*/model.zip" \
 	  --policy per-state --policy planner
 	$(VENV)/bin/slider-chain leak --task random_unjam --task random_unjam_v1 --task random_position_v1 \

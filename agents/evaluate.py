@@ -29,7 +29,8 @@ where the oracle spends no less than best-fixed). The markdown has one table per
 
 Outputs in ``out`` (none when None): ``<task>_eval.json.gz`` (everything: every episode, the
 perturbed replicas with their scalars only (what the statistics read; the per-half-cycle
-``B.TRACES`` are kept for the unperturbed episodes); the JSON text gzip-compressed, written
+``B.TRACES`` are kept for the unperturbed episodes: every one of a row's first seed, the first
+``SEED_TRACES`` entries of its other seeds); the JSON text gzip-compressed, written
 atomically with a zero timestamp so the same result gives the same bytes; ``load_result``
 reads it, and an uncompressed ``<task>_eval.json`` of an earlier version in ``out`` is replaced
 by it), ``<task>_table.md``, ``<task>_heat.png``, ``<task>_traces.png`` (one episode per
@@ -357,7 +358,8 @@ def evaluate(task: str, specs: list[str], out: str | None = None, n_states: int 
               "reference_label": ref["label"], "wall_s": time.perf_counter() - t0, "episodes_wall_s": wall,
               "replicas": replicas, "table_markdown": table,
               "rows": [{**{k: r[k] for k in ("label", "spec", "kind", "info", "env_kwargs", "policies", "summary",
-                                             "vs_ref", "gap", "episodes")},
+                                             "vs_ref", "gap")},
+                        "episodes": saved_episodes(r["episodes"]),
                         "replicas": scalars_of_replicas(r["replicas"])} for r in rows]}
     if out:
         o = Path(out)
@@ -387,10 +389,25 @@ def save_result(path, result: dict) -> None:
     os.replace(tmp, path)
 
 
+def _scalars(e: dict) -> dict:
+    return {k: v for k, v in e.items() if k not in B.TRACES}
+
+
 def scalars_of_replicas(replicas: dict) -> dict:
     """``replicas[set][seed][r][state]`` episodes without their traces (``B.TRACES``)."""
-    return {b: [[[{k: v for k, v in e.items() if k not in B.TRACES} for e in eps] for eps in seed] for seed in per]
-            for b, per in replicas.items()}
+    return {b: [[[_scalars(e) for e in eps] for eps in seed] for seed in per] for b, per in replicas.items()}
+
+
+#: Entries of a pooled row's later seeds whose episodes keep their traces in a saved result
+#: (the first seed keeps all): enough to replay and plot any seed; the statistics read scalars.
+SEED_TRACES = 16
+
+
+def saved_episodes(episodes: dict) -> dict:
+    """``episodes[set][seed][state]`` as saved: every trace of the first seed, the first
+    ``SEED_TRACES`` entries' traces of the others, the scalars of the rest."""
+    return {b: [eps if s == 0 else [e if i < SEED_TRACES else _scalars(e) for i, e in enumerate(eps)]
+                for s, eps in enumerate(per)] for b, per in episodes.items()}
 
 
 def load_result(path) -> dict:
