@@ -29,8 +29,8 @@ where the oracle spends no less than best-fixed). The markdown has one table per
 
 Outputs in ``out`` (none when None): ``<task>_eval.json.gz`` (everything: every episode, the
 perturbed replicas with their scalars only (what the statistics read; the per-half-cycle
-``B.TRACES`` are kept for the unperturbed episodes: every one of a row's first seed, the first
-``SEED_TRACES`` entries of its other seeds); the JSON text gzip-compressed, written
+``B.TRACES`` are kept for the unperturbed episodes of each set's first ``TRACE_ENTRIES``
+entries); the JSON text gzip-compressed, written
 atomically with a zero timestamp so the same result gives the same bytes; ``load_result``
 reads it, and an uncompressed ``<task>_eval.json`` of an earlier version in ``out`` is replaced
 by it), ``<task>_table.md``, ``<task>_heat.png``, ``<task>_traces.png`` (one episode per
@@ -398,16 +398,17 @@ def scalars_of_replicas(replicas: dict) -> dict:
     return {b: [[[_scalars(e) for e in eps] for eps in seed] for seed in per] for b, per in replicas.items()}
 
 
-#: Entries of a pooled row's later seeds whose episodes keep their traces in a saved result
-#: (the first seed keeps all): enough to replay and plot any seed; the statistics read scalars.
-SEED_TRACES = 16
+#: Entries of each set whose unperturbed episodes keep their traces in a saved result, for every
+#: seed of every row (the replay tests and the traces plot read the first few); the statistics
+#: read the scalars, which every episode keeps.
+TRACE_ENTRIES = 64
 
 
 def saved_episodes(episodes: dict) -> dict:
-    """``episodes[set][seed][state]`` as saved: every trace of the first seed, the first
-    ``SEED_TRACES`` entries' traces of the others, the scalars of the rest."""
-    return {b: [eps if s == 0 else [e if i < SEED_TRACES else _scalars(e) for i, e in enumerate(eps)]
-                for s, eps in enumerate(per)] for b, per in episodes.items()}
+    """``episodes[set][seed][state]`` as saved: the traces of the first ``TRACE_ENTRIES``
+    entries, the scalars of every one."""
+    return {b: [[e if i < TRACE_ENTRIES else _scalars(e) for i, e in enumerate(eps)] for eps in per]
+            for b, per in episodes.items()}
 
 
 def load_result(path) -> dict:

@@ -316,23 +316,22 @@ def test_results_are_saved_compressed_deterministically_and_atomically(tmp_path)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.json.gz", "b.json"]
 
 
-def test_saved_episodes_keep_the_first_seeds_traces_and_the_scalars_of_all():
-    """A pooled row's later seeds keep their traces for the first SEED_TRACES entries only; every
-    scalar stays, so the statistics read from a saved result are those of the full one."""
+def test_saved_episodes_keep_the_first_entries_traces_and_the_scalars_of_all():
+    """Every seed keeps its traces for the first TRACE_ENTRIES entries only; every scalar stays, so
+    the statistics read from a saved result are those of the full one."""
     from slider_chain_agents import baselines as B
-    from slider_chain_agents.evaluate import SEED_TRACES, saved_episodes, summarize
+    from slider_chain_agents.evaluate import TRACE_ENTRIES, saved_episodes, summarize
 
     def ep(i, s):
         return {"index": i, "success": bool((i + s) % 3), "heat": 0.01 * (1 + i % 5 + s), "steps": 1 + i % 4,
                 "work": 1.0 + i, "dissipation": 2.0 + i, "displacement": 19.5, "truncated": False,
                 "two_amp": [0.01] * (1 + i % 4), "x": [1.0] * (1 + i % 4), "heat_steps": [0.01] * (1 + i % 4)}
 
-    n = SEED_TRACES + 5
+    n = TRACE_ENTRIES + 5
     full = {"eval": [[ep(i, s) for i in range(n)] for s in range(3)]}
     saved = saved_episodes(full)
-    assert saved["eval"][0] == full["eval"][0]
-    for s in (1, 2):
-        assert saved["eval"][s][:SEED_TRACES] == full["eval"][s][:SEED_TRACES]
-        assert all(not set(B.TRACES) & set(e) for e in saved["eval"][s][SEED_TRACES:])
+    for s in (0, 1, 2):
+        assert saved["eval"][s][:TRACE_ENTRIES] == full["eval"][s][:TRACE_ENTRIES]
+        assert all(not set(B.TRACES) & set(e) for e in saved["eval"][s][TRACE_ENTRIES:])
         assert [e["heat"] for e in saved["eval"][s]] == [e["heat"] for e in full["eval"][s]]
     assert summarize(saved["eval"], 200) == summarize(full["eval"], 200)
