@@ -69,11 +69,11 @@ SPECS = {
 }
 LABELS = {"oracle": "context oracle ({c:g} x 2A*)", "eq11": "eq. 11{how} (safety {safety:g})",
           "tension": "tension heuristic (gain {gain:g}, safety {safety:g})",
-          "probe": "probing rule (first swing {milli:g}e-3, safety {safety:g}{grow})",
+          "probe": "probing rule (first swing {milli:g}e-3, safety {safety:g}{optional})",
           "start-theta": "start-theta rule (k {k:g}, safety {safety:g})",
           "ladder": "escalation ladder (first 2A {milli2:g}e-3, growth {growth:g})"}
-#: Trailing numbers a spec may leave out, with their values then: probe:<first>:<safety> swings
-#: ``B.PROBE_GROWTH`` times larger while nothing creeps.
+#: Trailing numbers a spec may leave out, with their values then (a label names one only where
+#: it differs): probe:<first>:<safety> swings ``B.PROBE_GROWTH`` times larger while nothing creeps.
 OPTIONAL = {"probe": {"growth": B.PROBE_GROWTH}}
 ALIASES = {"eq11-true": "eq11"}
 _HELP = ("use fixed:<2A>, best-fixed[:<tol>], oracle[:<c>], eq11[:<safety>], tension[:<gain>:<safety>], "
@@ -164,8 +164,8 @@ def parse_policy(spec: str, task: str, use_cache: bool = True, progress: bool = 
         pols = [p]
         default = LABELS[head].format(**p, milli=1e3 * p.get("first_swing", 0.0), milli2=1e3 * p.get("first", 0.0),
                                       how=", true parameters" if ts.varies else " feedback",
-                                      grow="" if p.get("growth", B.PROBE_GROWTH) == B.PROBE_GROWTH
-                                      else f", growth {p['growth']:g}")
+                                      optional="".join(f", {a} {p[a]:g}" for a, d in OPTIONAL.get(head, {}).items()
+                                                       if p.get(a, d) != d))
     elif head == "model":
         from .model_based import fit
 

@@ -129,40 +129,33 @@ def obs_stats(frames: list) -> tuple[np.ndarray, np.ndarray]:
     return X.mean(axis=0), X.var(axis=0)
 
 
-def inputs(frames: list, norm=None) -> np.ndarray:
-    """The student's inputs [n, k x dim]: each frame standardised (``norm`` = (mean, var), as
-    ``VecNormalize.normalize_obs`` computes it with ``EPSILON`` and ``CLIP_OBS``) or raw, zeros
-    for a missing one (before the episode's first)."""
+def inputs(frames: list, vn=None) -> np.ndarray:
+    """The student's inputs [n, k x dim]: each frame standardised by ``vn.normalize_obs`` (a
+    ``VecNormalize``, ``normalizer``: the evaluation's own arithmetic) or raw, zeros for a missing
+    one (before the episode's first)."""
     k, dim = len(frames[0]), len(frames[0][-1])
     X = np.zeros((len(frames), k * dim), dtype=np.float32)
-    present = np.zeros((len(frames), k * dim), dtype=bool)
-    for n, fr in enumerate(frames):
-        for j, f in enumerate(fr):
-            if f is not None:
-                X[n, j * dim:(j + 1) * dim] = f
-                present[n, j * dim:(j + 1) * dim] = True
-    if norm is None:
-        return X
-    mean, var = np.tile(norm[0], k), np.tile(norm[1], k)
-    Z = np.clip((X - mean) / np.sqrt(var + EPSILON), -CLIP_OBS, CLIP_OBS).astype(np.float32)
-    return np.where(present, Z, np.float32(0.0))
+    for j in range(k):
+        rows = [n for n, fr in enumerate(frames) if fr[j] is not None]
+        if rows:
+            F = np.array([frames[n][j] for n in rows], dtype=np.float32)
+            X[rows, j * dim:(j + 1) * dim] = F if vn is None else vn.normalize_obs(F).astype(np.float32)
+    return X
 
 
-#: ``VecNormalize``'s epsilon and clip of a standardised observation (a wide clip: a burst's jump
-#: is many standard deviations of the sub-critical jitter).
-EPSILON = 1e-8
+#: ``VecNormalize``'s clip of a standardised observation (wide: a burst's jump is many standard
+#: deviations of the sub-critical jitter).
 CLIP_OBS = 100.0
 
 
-def save_normalizer(path: Path, task: str, norm) -> None:
-    """A ``VecNormalize`` of the task's env with the fixed statistics ``norm``, at ``path``."""
+def normalizer(task: str, norm):
+    """A ``VecNormalize`` of the task's env with the fixed statistics ``norm`` = (mean, var)."""
     from stable_baselines3.common.vec_env import VecNormalize
 
-    venv = SB3VecEnv.from_id(task_spec(task).env_id, num_envs=1)
-    vn = VecNormalize(venv, training=False, norm_obs=True, norm_reward=False, clip_obs=CLIP_OBS, epsilon=EPSILON)
+    vn = VecNormalize(SB3VecEnv.from_id(task_spec(task).env_id, num_envs=1), training=False, norm_obs=True,
+                      norm_reward=False, clip_obs=CLIP_OBS)
     vn.obs_rms.mean, vn.obs_rms.var = np.asarray(norm[0], np.float64), np.asarray(norm[1], np.float64)
-    vn.save(str(path))
-    venv.close()
+    return vn
 
 
 def _fit(model: PPO, X: np.ndarray, y: np.ndarray, seed: int, epochs: int = EPOCHS) -> float:
@@ -207,8 +200,8 @@ def imitate(task: str, out: str, n_states: int = 512, dagger: int = 2, seed: int
     entries = list(range(n_states))
     F, y = _labels(task, entries, None, workers, progress, f"imitate: the {expert}'s episodes ({task})",
                    spec=spec_e, frame_stack=frame_stack)
-    norm = obs_stats(F) if norm_obs else None
-    X = inputs(F, norm)
+    vn = normalizer(task, obs_stats(F)) if norm_obs else None
+    X = inputs(F, vn)
     venv = SB3VecEnv.from_id(spec.env_id, num_envs=1)
     model = PPO("MlpPolicy", VecFrameStack(venv, frame_stack) if frame_stack > 1 else venv, seed=seed,
                 device="cpu", policy_kwargs={"net_arch": {"pi": NET, "vf": NET}, "log_std_init": -3.5})
@@ -217,8 +210,8 @@ def imitate(task: str, out: str, n_states: int = 512, dagger: int = 2, seed: int
 
     def save():
         model.save(o / "model.zip")
-        if norm is not None:
-            save_normalizer(o / "vecnormalize.pkl", task, norm)
+        if vn is not None:
+            vn.save(str(o / "vecnormalize.pkl"))
         else:  # a directory's earlier run must not lend its statistics to this student
             (o / "vecnormalize.pkl").unlink(missing_ok=True)
 
@@ -227,7 +220,7 @@ def imitate(task: str, out: str, n_states: int = 512, dagger: int = 2, seed: int
         Fr, yr = _labels(task, entries, str(o / "model.zip"), workers, progress,
                          f"imitate: DAgger round {r}, the student's episodes labelled ({task})", label_steps,
                          spec_e, frame_stack)
-        X, y = np.concatenate([X, inputs(Fr, norm)]), np.concatenate([y, yr])
+        X, y = np.concatenate([X, inputs(Fr, vn)]), np.concatenate([y, yr])
         rounds.append({"round": r, "n_samples": int(len(y)), "loss": _fit(model, X, y, seed + r, epochs)})
         log(f"  DAgger round {r}: {len(yr)} new labels, {len(y)} in all, loss {rounds[-1]['loss']:.2e}")
     save()
@@ -239,4 +232,6 @@ def imitate(task: str, out: str, n_states: int = 512, dagger: int = 2, seed: int
            "wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0, "completed": True}
     (o / "run.json").write_text(json.dumps(run, indent=1))
     venv.close()
+    if vn is not None:
+        vn.close()
     return run

@@ -607,15 +607,14 @@ def load_sb3_policy(path: str, task: str | None = None, env_kwargs: dict | None 
             errors.append(f"{a}: {type(e).__name__}: {e}")
     if model is None:
         raise ValueError(f"{path!r} is not a loadable PPO/SAC/RecurrentPPO model ({'; '.join(errors)})")
-    vn_path, vn = find_vecnormalize(path), None
+    vn_path, vn, run = find_vecnormalize(path), None, run_summary(path)
     if vn_path is not None:
-        run = run_summary(path)
         kw = {k: v for k, v in (run.get("env_kwargs", {}) if env_kwargs is None else env_kwargs).items()
               if k != "bank_file"}
         vn = VecNormalize.load(vn_path, SB3VecEnv.from_id(task_spec(task or run.get("args", {}).get(
             "task", "unjam")).env_id, 1, **kw))
         vn.training = vn.norm_reward = False
-    return SB3Policy(model, vn, path, run_summary(path).get("frame_stack", 1) if frame_stack is None else frame_stack)
+    return SB3Policy(model, vn, path, run.get("frame_stack", 1) if frame_stack is None else frame_stack)
 
 
 def learning_curves(run_dirs) -> list[dict]:

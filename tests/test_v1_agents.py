@@ -140,7 +140,6 @@ def test_imitating_the_probing_rule_stacks_what_the_evaluation_feeds(tmp_path, m
     path = str(tmp_path / "st" / "model.zip")
     pol = load_sb3_policy(path, PTASK)
     assert pol.frame_stack == 2 and pol.vecnormalize is not None
-    norm = (pol.vecnormalize.obs_rms.mean, pol.vecnormalize.obs_rms.var)
     F, y = I._labels(PTASK, [0], path, 1, False, "labels", label_steps=3, spec=spec, frame_stack=2)
     env = make_env(PTASK)
     obs, _ = env.reset(options={"bank": "train", "index": 0})
@@ -155,8 +154,8 @@ def test_imitating_the_probing_rule_stacks_what_the_evaluation_feeds(tmp_path, m
         obs, _, term, trunc, _ = env.step(np.asarray(a, np.float32).reshape(1))
         if term or trunc:
             break
-    assert np.array_equal(I.inputs(F, norm), np.array(stacks)) and labels == y.tolist()
-    assert not np.any(I.inputs(F, norm)[0, :len(F[0][-1])])     # zeros before the episode's first
+    assert np.array_equal(I.inputs(F, pol.vecnormalize), np.array(stacks)) and labels == y.tolist()
+    assert not np.any(I.inputs(F, pol.vecnormalize)[0, :len(F[0][-1])])     # zeros before the episode's first
 
 
 def test_tuning_writes_its_study_and_a_usable_hyperparameter_file(tmp_path):
