@@ -136,14 +136,14 @@ agents-v1-evaluate: setup
 	  --policy "SAC full=agents/models/random_unjam_v1_sac_full_s*/model.zip" \
 	  --policy "PPO partial=agents/models/random_unjam_v1_ppo_partial_s*/model.zip" \
 	  --policy "SAC partial=agents/models/random_unjam_v1_sac_partial_s*/model.zip" \
-	  --policy per-state --policy planner
+	  --policy identify --policy per-state --policy planner
 	NUMBA_NUM_THREADS=1 $(VENV)/bin/slider-chain evaluate --task random_position_v1 --out agents/results --workers 2 --replicas 3 \
 	  --n-extrap 128 --policy best-fixed --policy oracle --policy eq11 --policy probe --policy supervised \
 	  --policy model --policy "SAC full=agents/models/random_position_v1_sac_full_s*/model.zip" \
 	  --policy "imitation, BC (512 entries)=agents/models/random_position_v1_imitate_bc_s*/model.zip" \
 	  --policy "imitation, BC + DAgger (128 entries)=agents/models/random_position_v1_imitate_dagger_s*/model.zip" \
 	  --policy "imitation of the probing rule (2 frames)=agents/models/random_position_v1_imitate_probe_s*/model.zip" \
-	  --policy per-state --policy planner
+	  --policy identify --policy per-state --policy planner
 	$(VENV)/bin/slider-chain leak --task random_unjam --task random_unjam_v1 --task random_position_v1 \
 	  --amplitude random_unjam_v1 random_position_v1 \
 	  --workers 2 --out agents/results

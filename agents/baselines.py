@@ -17,7 +17,8 @@ position: to the window's centre) and a swing |d theta| = |theta| + A:
   2A* ~ s C / (C + j), and every later swing is 2A*_est (1 + safety d / C).
   ``StartThetaRule(dec, safety, k, C)`` starts from 2A*_est = k x 2 |theta_0| instead. C: mean of
   slope x 2A* over the tuning states' contexts (``train_C``).
-* ``SimulatorPlanner``: plans of one or two swings searched on a copy of the env (a ceiling).
+* ``SimulatorPlanner`` (``planner``; with ``BaselinePolicy`` and ``ObservationDecoder`` of ``policy``,
+  re-exported here): plans of one or two swings searched on a copy of the env (a ceiling).
 * ``make_policy(spec, env, task)``: any of these (and a saved SB3 model) from a JSON-able spec.
 
 Per-state results (``state_results``): the searches and the evaluation run a job on each bank
@@ -46,7 +47,6 @@ parameter (a rule spec's index).
 
 from __future__ import annotations
 
-import copy
 import hashlib
 import json
 import math
@@ -64,6 +64,8 @@ from slider_env.parallel import ParallelMapError, parallel_map
 from slider_env.physics.layout import EXACT_SOLVER_VERSION
 
 from . import components, make_env, task_spec
+from .planner import SimulatorPlanner
+from .policy import BaselinePolicy, ObservationDecoder
 from .train import load_sb3_policy
 
 #: A jump larger than this (distance units) counts as creep for the probing rule.
@@ -177,131 +179,11 @@ def agent_workers(workers=None) -> int:
     return workers
 
 
-# ---------------------------------------------------------------------------------- decoding
-def _unsoft(y: np.ndarray) -> np.ndarray:
-    return y / np.maximum(1.0 - np.abs(y), 1e-12)
-
-
-class ObservationDecoder:
-    """The physical quantities of observations (rows of a batch [K, dim] -> [K] float64 arrays)
-    for one env configuration, from its observation builder's ``layout`` and context space."""
-
-    def __init__(self, observer, space, params, two_amp_max: float):
-        self.observer, self.space, self.layout = observer, space, observer.layout
-        self.mode, self.dim, self.n = observer.mode, observer.dim, observer.n
-        self.task = observer.task.name
-        self.target_distance = float(observer.task.target_distance)
-        self.delta = float(getattr(observer.task, "delta", 0.0))
-        self.p_off, self.p_sgn = observer.p_off, observer.p_sgn
-        self.a_max = float(observer.a_max)
-        self.bounds = np.asarray(observer.bounds, dtype=np.float64)
-        self.two_amp_max = float(two_amp_max)
-        self.context_obs = bool(observer.context_obs)
-        #: the physical parameters when they are known (a one-point context), else None
-        self.params = None if space.varies else params
-
-    @classmethod
-    def from_env(cls, env) -> "ObservationDecoder":
-        """From a ``gym.make`` env, the native vector env, ``SB3VecEnv`` or its SB3 wrappers."""
-        e = getattr(env, "unwrapped", env)
-        while not hasattr(e, "observer") and hasattr(e, "venv"):
-            e = e.venv
-        return cls(e.observer, e.space, e.components.params, e.two_amp_max)
-
-    @classmethod
-    def for_task(cls, task: str, **env_kwargs) -> "ObservationDecoder":
-        c = components(task, env_kwargs)
-        return cls(c.observer, c.space, c.params, c.action.two_amp_max)
-
-    def theta(self, obs) -> np.ndarray:
-        return obs[:, self.layout["theta"]].astype(np.float64) * self.a_max
-
-    def displacement(self, obs) -> np.ndarray:
-        """x, the centre-of-mass displacement since reset (from the progress entry)."""
-        p = _unsoft(obs[:, self.layout["progress"]].astype(np.float64))
-        return (p * self.target_distance - self.p_off) / self.p_sgn
-
-    def distance_left(self, obs) -> np.ndarray:
-        """D - x: to the target distance (unjam) or to the window's centre (position)."""
-        return self.target_distance - self.displacement(obs)
-
-    def jump(self, obs) -> np.ndarray:
-        """The last centre-of-mass jump (full: its entry; partial: the newest of the history)."""
-        i = self.layout["jump"] if self.layout["jump"] is not None else self.layout["history"].stop - 1
-        return _unsoft(obs[:, i].astype(np.float64)) * self.target_distance
-
-    def tensions(self, obs) -> np.ndarray:
-        """The N - 1 spring tensions T_i (full view only)."""
-        if self.layout["tensions"] is None:
-            raise ValueError("the spring tensions are only in the full observation (observation='full')")
-        return obs[:, self.layout["tensions"]].astype(np.float64) * self.bounds
-
-    def context(self, obs) -> dict:
-        """The context decoded from the features (``context_obs=True``): tan_alpha, l0, mu_s, mu_d,
-        two_amp_critical, eq11_slope ([K] arrays; float32 features: ~1e-7 relative)."""
-        if not (self.context_obs and self.space.varies):
-            raise ValueError("the context features are only in the observation of a varying context with "
-                             "context_obs=True")
-        f = obs[:, self.layout["features"]].astype(np.float64)
-        R = self.space.ranges
-
-        def inv(col, r):
-            lo, hi = r
-            return np.full(f.shape[0], lo) if hi == lo else lo + 0.5 * (f[:, col] + 1.0) * (hi - lo)
-
-        t, l0, gap, md = inv(0, R["tan_alpha"]), inv(1, R["l0"]), inv(2, R["friction_gap"]), inv(3, R["mu_d"])
-        cos = 1.0 / np.sqrt(1.0 + t * t)
-        sin = t * cos
-        N = self.space.n_sliders
-        return {"tan_alpha": t, "l0": l0, "mu_s": md + gap, "mu_d": md,
-                "two_amp_critical": N / l0 * (md * cos - sin), "eq11_slope": l0 * N / 2.0 * t / md}
-
-    def require_physics(self, who: str) -> None:
-        if self.params is None and not self.context_obs:
-            raise ValueError(f"{who} reads 2A* and the eq.-11 slope: with a varying context it needs "
-                             "context_obs=True")
-
-    def physics(self, obs) -> tuple[np.ndarray, np.ndarray]:
-        """(2A* [K], eq.-11 slope [K]): the known point's, or decoded from the context features."""
-        if self.params is None:
-            c = self.context(obs)
-            return c["two_amp_critical"], c["eq11_slope"]
-        K = obs.shape[0]
-        return np.full(K, self.params.two_amp_critical), np.full(K, self.params.eq11_slope)
-
-
 # ---------------------------------------------------------------------------------- policies
-def _as_batch(obs) -> tuple[np.ndarray, bool]:
-    o = np.asarray(obs, dtype=np.float32)
-    if o.ndim not in (1, 2):
-        raise ValueError(f"obs must have shape (dim,) or (K, dim), got {o.shape}")
-    return (o[None, :], True) if o.ndim == 1 else (o, False)
-
-
 def _positive(name: str, v, lo: float = 0.0) -> float:
     if isinstance(v, bool) or not isinstance(v, (int, float, np.floating)) or not (math.isfinite(v) and v > lo):
         raise ValueError(f"{name} must be a real number > {lo:g}, got {v!r}")
     return float(v)
-
-
-class BaselinePolicy:
-    """Base class: ``two_amps(obs [K, dim], state, episode_start) -> (2A [K], state)``, wrapped
-    by ``predict`` in the SB3 interface."""
-
-    name = "baseline"
-
-    def __init__(self, two_amp_max: float = 0.02):
-        self.two_amp_max = float(two_amp_max)
-
-    def two_amps(self, obs: np.ndarray, state, episode_start):
-        raise NotImplementedError
-
-    def predict(self, obs, state=None, episode_start=None, deterministic: bool = True):
-        o, single = _as_batch(obs)
-        ta, state = self.two_amps(o, state, episode_start)
-        ta = np.clip(np.asarray(ta, dtype=np.float64).reshape(-1), 0.0, self.two_amp_max)
-        a = np.clip(2.0 * ta / self.two_amp_max - 1.0, -1.0, 1.0).astype(np.float32).reshape(-1, 1)
-        return (a[0] if single else a), state
 
 
 class FixedAmplitude(BaselinePolicy):
@@ -570,135 +452,6 @@ def file_digest(path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:20]
 
 
-class SimulatorPlanner(BaselinePolicy):
-    """Plans of one or two swings searched on a copy of the env it acts in (a ceiling).
-
-    ``bind(env)`` attaches it to a ``gym.make`` env, whose current observation ``predict`` then
-    requires. From the env's state (``get_state``/``set_state`` on a private copy): the cheapest
-    single finishing swing (unjam: x >= D; position: in the window), on dense grids of the swing
-    that reaches the target (``_finish``: ``scan`` then ``fine`` amplitudes; the v0 tables' planner
-    used ``scan`` 12 and ``bisect`` 12), and for first swings ``FIRST`` x that swing
-    (0: a phase flip) the cheapest finishing second swing, refined between the best first swing's
-    neighbours. It plays the cheapest plan while the env does exactly what the simulation said,
-    else replans. Counters: ``n_sims`` (simulated half-cycles), ``n_plans``.
-    """
-
-    name = "planner"
-    FIRST = (0.0, 0.2, 0.4, 0.6, 0.7, 0.8, 0.85, 0.9, 0.95, 0.98)
-
-    def __init__(self, two_amp_max: float = 0.03, scan: int = 40, fine: int = 24, bisect: int = 0):
-        super().__init__(two_amp_max)
-        self.scan, self.fine, self.bisect = int(scan), int(fine), int(bisect)
-        self.env = self.sim = self._expect = None
-        self._plan: list = []
-        self.n_sims = self.n_plans = 0
-
-    def bind(self, env) -> "SimulatorPlanner":
-        u = env.unwrapped
-        self.env, self.sim = env, copy.deepcopy(u)
-        self.position = u.task.name == "position"
-        self.two_amp_max = float(u.two_amp_max)
-        self._plan, self._expect = [], None
-        return self
-
-    def _step(self, snap, two_amp: float):
-        """(state after, x, heat, terminated, success, obs) of one half-cycle of 2A from ``snap``."""
-        s = self.sim
-        s.set_state(snap)
-        obs, _, term, _, info = s.step(s.action_for_two_amp(float(two_amp)))
-        self.n_sims += 1
-        ok = bool(info["is_success"]) if self.position else bool(term)
-        return s.get_state(), float(info["displacement"]), float(info["heat"]), bool(term), ok, obs
-
-    def _finish(self, snap):
-        """(the smallest swing that reaches the target or None, the cheapest single finishing swing
-        (2A, heat, obs) or None): the first of ``scan`` amplitudes over (0, 2A_max] that reaches
-        it, then the first of ``fine`` amplitudes between the scan point below and that one (dense
-        grids: the displacement of one swing is a staircase, not monotone in the amplitude), or
-        with ``bisect`` > 0 that many bisections instead (which assume it is monotone)."""
-        t = self.sim.task
-        target = float(t.target_distance) - (float(t.delta) if self.position else 0.0)
-        prev, hit = 0.0, None
-        for a in np.linspace(0.0, self.two_amp_max, self.scan + 1)[1:]:
-            r = self._step(snap, a)
-            if r[1] >= target:
-                hit = (a, r)
-                break
-            prev = a
-        if hit is None:
-            return None, None
-        if self.bisect:
-            (hi, rhi), lo = hit, prev
-            for _ in range(self.bisect):
-                mid = 0.5 * (lo + hi)
-                r = self._step(snap, mid)
-                if r[1] >= target:
-                    hi, rhi = mid, r
-                else:
-                    lo = mid
-            hit = (hi, rhi)
-        else:
-            for a in np.linspace(prev, hit[0], self.fine + 2)[1:-1]:
-                r = self._step(snap, a)
-                if r[1] >= target:
-                    hit = (a, r)
-                    break
-        a, r = hit
-        return a, ((a, r[2], r[5]) if r[4] else None)
-
-    def _two(self, snap, a1: float):
-        r1 = self._step(snap, a1)
-        if r1[3]:  # the first swing ended the episode: not a two-swing plan
-            return None
-        _, f = self._finish(r1[0])
-        return None if f is None else (r1[2] + f[1], [a1, f[0]], r1[5])
-
-    def plan(self, snap) -> tuple[float, list, np.ndarray | None]:
-        """(predicted heat, [2A ...], predicted observation after the first action)."""
-        self.n_plans += 1
-        reach, one = self._finish(snap)
-        best = None if one is None else (one[1], [one[0]], one[2])
-        scale = reach if reach is not None else self.two_amp_max
-        cands = [(f, self._two(snap, f * scale)) for f in self.FIRST]
-        ok = [(f, c) for f, c in cands if c is not None]
-        for _, c in ok:
-            if best is None or c[0] < best[0]:
-                best = c
-        if ok:  # refine the best first swing between its grid neighbours
-            fb = min(ok, key=lambda fc: fc[1][0])[0]
-            j = self.FIRST.index(fb)
-            lo = self.FIRST[j - 1] if j > 0 else fb
-            hi = self.FIRST[j + 1] if j + 1 < len(self.FIRST) else min(1.0, fb + 0.02)
-            for f in np.linspace(lo, hi, 6)[1:-1]:
-                c = self._two(snap, float(f) * scale)
-                if c is not None and c[0] < best[0]:
-                    best = c
-        if best is None:  # nothing finishes in two swings: the largest first swing that goes on
-            for f in reversed(self.FIRST):
-                r = self._step(snap, f * scale)
-                if not r[3]:
-                    return (float("inf"), [f * scale], r[5])
-            return (float("inf"), [self.two_amp_max], None)
-        return best
-
-    def two_amps(self, obs, state, episode_start):
-        if obs.shape[0] != 1:
-            raise ValueError("SimulatorPlanner acts in one bound env: obs must be a single observation")
-        if self.env is None:
-            raise ValueError("SimulatorPlanner is not bound to an env: call bind(env) first")
-        u = self.env.unwrapped
-        cur = u.observation()
-        if not np.array_equal(cur, obs[0]):
-            raise ValueError("SimulatorPlanner: the observation is not its bound env's current one")
-        start = episode_start is None or bool(np.asarray(episode_start).reshape(-1)[0])
-        if start or not self._plan or self._expect is None or not np.array_equal(self._expect, cur):
-            _, plan, self._expect = self.plan(u.get_state())
-            a, self._plan = plan[0], list(plan[1:])
-        else:  # the env did what the simulation said: the plan's next action
-            a = self._plan.pop(0)
-            self._expect = None
-        return np.array([a]), state
-
 
 RULES = {"eq11": Eq11Feedback, "tension": TensionHeuristic, "oracle": ContextOracle, "probe": ProbingRule,
          "start-theta": StartThetaRule, "ladder": Ladder, "supervised": Supervised, "model": ModelPolicy}
@@ -706,7 +459,8 @@ RULES = {"eq11": Eq11Feedback, "tension": TensionHeuristic, "oracle": ContextOra
 
 def make_policy(spec: dict, env, task: str):
     """The policy of a JSON-able spec {"policy": "fixed" | "eq11" | "tension" | "oracle" |
-    "probe" | "start-theta" | "ladder" | "supervised" | "model" | "planner" | "sb3", its arguments...}
+    "probe" | "start-theta" | "ladder" | "supervised" | "model" | "planner" | "identify" | "sb3", its
+    arguments...}
     acting in ``env``."""
     kind = spec["policy"]
     kw = {k: v for k, v in spec.items() if k != "policy" and (k != "digest" or kind in ("supervised", "model"))}
@@ -714,6 +468,10 @@ def make_policy(spec: dict, env, task: str):
         return FixedAmplitude(two_amp_max=env.unwrapped.two_amp_max, **kw)
     if kind == "planner":
         return SimulatorPlanner(**kw).bind(env)
+    if kind == "identify":
+        from .sysid import IdentifyingPlanner
+
+        return IdentifyingPlanner(two_amp_max=env.unwrapped.two_amp_max, **kw).bind(env)
     if kind == "sb3":
         return load_sb3_policy(task=task, **kw)
     if kind not in RULES:

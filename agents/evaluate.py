@@ -12,6 +12,8 @@ amplitude within ``tol`` of the highest success rate); ``oracle[:<c>]`` (c x 2A*
 ``eq11[:<safety>]`` (alias ``eq11-true``); ``tension[:<gain>:<safety>]`` (one-point contexts);
 ``probe[:<first_swing>:<safety>[:<growth>]]`` (growth by default ``B.PROBE_GROWTH``) and
 ``start-theta[:<k>:<safety>]`` (partial observation);
+``identify[:<probe>]`` (``sysid.IdentifyingPlanner``: probe, identify the context from the
+tensions, plan on the simulator; full view of a randomised task; probe ``IDENTIFY_PROBE``);
 ``per-state`` (the per-state bound); ``planner`` (the simulator planner, a ceiling); ``PATH.zip``
 (a saved model, on the env kwargs of its run.json without ``bank_file``; a glob pools seeds into
 one row). Every spec is checked (``check_policy_spec``) before the first one is tuned or run.
@@ -64,6 +66,7 @@ SPECS = {
     "probe": [("first_swing", "the first swing", 0.0, True), ("safety", "the safety factor", 0.0, True),
               ("growth", "the growth", 1.0, True)],
     "start-theta": [("k", "k", 0.0, True), ("safety", "the safety factor", 0.0, True)], "per-state": [], "planner": [],
+    "identify": [("probe", "the probe 2A", 0.0, True)],
     "ladder": [("first", "the first 2A", 0.0, True), ("growth", "the growth", 1.0, False)], "supervised": [],
     "model": [],
 }
@@ -76,9 +79,12 @@ LABELS = {"oracle": "context oracle ({c:g} x 2A*)", "eq11": "eq. 11{how} (safety
 #: it differs): probe:<first>:<safety> swings ``B.PROBE_GROWTH`` times larger while nothing creeps.
 OPTIONAL = {"probe": {"growth": B.PROBE_GROWTH}}
 ALIASES = {"eq11-true": "eq11"}
+#: The probe of ``identify`` without a number, and its perturbed models (``sysid.IdentifyingPlanner``).
+IDENTIFY_PROBE = 5e-4
+IDENTIFY_ROBUST = 4
 _HELP = ("use fixed:<2A>, best-fixed[:<tol>], oracle[:<c>], eq11[:<safety>], tension[:<gain>:<safety>], "
          "probe[:<first_swing>:<safety>[:<growth>]], start-theta[:<k>:<safety>], ladder[:<first>:<growth>], "
-         "supervised, model, per-state, planner or PATH.zip (a glob pools seeds)")
+         "supervised, model, identify[:<probe>], per-state, planner or PATH.zip (a glob pools seeds)")
 
 
 # ---------------------------------------------------------------------------------- specs
@@ -179,6 +185,13 @@ def parse_policy(spec: str, task: str, use_cache: bool = True, progress: bool = 
                    f"{res.extra['oof_r2']:.2f})")
     elif head == "per-state":
         pols, kind, default = [{"policy": "per-state"}], "bound", "per-state best fixed (bound)"
+    elif head == "identify":
+        if not ts.varies or components(task).observer.mode != "full":
+            raise ValueError(f"identify reads the tensions of a varying context: {task} is not a randomised "
+                             "task of the full view")
+        pols = [{"policy": "identify", **B.grids_of(task).planner, "probe": nums[0] if nums else IDENTIFY_PROBE,
+                 "robust": IDENTIFY_ROBUST}]
+        default = f"identify the context from a probe of 2A = {1e3 * pols[0]['probe']:g}e-3, then plan"
     elif head == "planner":
         pols, kind = [{"policy": "planner", **B.grids_of(task).planner}], "ceiling"
         default = "simulator planner, 1-2 swings (ceiling)"
