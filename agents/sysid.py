@@ -44,8 +44,10 @@ another episode and gets the same actions). Each episode:
    rounding redrawn (tensions by ~6e-8 of themselves, l0 by ~1e-7), else the planner's a.
 
 Two stops bound what a wrong model can cost: if the reconstruction is not at rest under the
-estimate (a slider's force above mu_s cos(alpha) by more than rounding) the estimate is wrong and
-it swings 2A = 0 from then on; and once ``heat_cap`` (30e-3, about four landing swings) is spent
+estimate (a slider's force above mu_s cos(alpha) by more than 1e-6 of it) the estimate is taken
+to be wrong and it swings 2A = 0 from then on (that tolerance is tighter than the float32
+rounding of large tensions, ~1e-6 in a force: measured, 3 of 384 held-out position states stop
+there with the right context after a landing swing fell short); and once ``heat_cap`` (30e-3, about four landing swings) is spent
 it does the same. Both are failures that cost little heat, instead of 200 swings on a wrong model.
 
 This is not a learned agent: it is the system-identification baseline a control engineer would
@@ -63,6 +65,7 @@ import numpy as np
 
 from slider_env.chain import Chain, ChainState, RearrangementError
 from slider_env.envs.context import Context
+from slider_env.params import ChainParams
 from slider_env.physics.forces import max_abs_rest_force
 
 from .planner import SimulatorPlanner
@@ -111,8 +114,6 @@ class ContextFit:
 
     # ------------------------------------------------------------------ model
     def _params(self, x):
-        from slider_env.params import ChainParams
-
         t, l0, gap = float(x[0]), float(x[1]), float(x[2])
         return ChainParams(n_sliders=self.n, l0=l0, tan_alpha=t, mu_s=self.mu_d + gap, mu_d=self.mu_d)
 

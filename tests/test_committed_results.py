@@ -141,14 +141,15 @@ def test_random_unjam_v1_rows():
               (model("random_unjam_v1_sac_partial_s2"), "agents/models/random_unjam_v1_sac_partial_s*/model.zip", 1,
                False),
               (model("random_unjam_v1_ppo_partial_s3"), "agents/models/random_unjam_v1_ppo_partial_s*/model.zip", 2,
-               False)],
+               False),
+              ("identify", "identify", 0, False)],
           n_states=3, n_extrap=2)
     check(t, [("per-state", "per-state", 0, True), ("planner", "planner", 0, True)], n_states=1, n_extrap=1)
 
 
 def test_random_position_v1_rows():
     """The v1 position table's unperturbed episodes (replica 0): the rules, a learned seed of each
-    learned row, the bound and the ceiling."""
+    learned row, the identifying planner, the bound and the ceiling."""
     t = "random_position_v1"
     pr = tuned(t, "probe")
     assert B.train_C(t) == pr["C"]
@@ -158,7 +159,9 @@ def test_random_position_v1_rows():
               (f"probe:{pr['first_swing']}:{pr['safety']}:{pr['growth']}", "probe", 0, True),
               (model("random_position_v1_sac_full_s1"), "agents/models/random_position_v1_sac_full_s*/model.zip", 0, False),
               (model("random_position_v1_imitate_probe_s2"),
-               "agents/models/random_position_v1_imitate_probe_s*/model.zip", 1, False)],
+               "agents/models/random_position_v1_imitate_probe_s*/model.zip", 1, False),
+              # the identifying planner's fit runs in LAPACK (scipy), whose last bits are the CPU's
+              ("identify", "identify", 0, False)],
           n_states=2, n_extrap=1)
     check(t, [("per-state", "per-state", 0, True), ("planner", "planner", 0, True)], n_states=1, n_extrap=1)
 
