@@ -53,6 +53,7 @@ import numpy as np
 
 from . import baselines as B
 from . import components, task_spec
+from .sysid import PROBE, ROBUST
 from .train import algo_of, find_vecnormalize, run_summary
 
 N_BOOT = 10_000
@@ -79,9 +80,8 @@ LABELS = {"oracle": "context oracle ({c:g} x 2A*)", "eq11": "eq. 11{how} (safety
 #: it differs): probe:<first>:<safety> swings ``B.PROBE_GROWTH`` times larger while nothing creeps.
 OPTIONAL = {"probe": {"growth": B.PROBE_GROWTH}}
 ALIASES = {"eq11-true": "eq11"}
-#: The probe of ``identify`` without a number, and its perturbed models (``sysid.IdentifyingPlanner``).
-IDENTIFY_PROBE = 5e-4
-IDENTIFY_ROBUST = 4
+#: The probe of ``identify`` without a number, and its perturbed models (``sysid``'s defaults).
+IDENTIFY_PROBE, IDENTIFY_ROBUST = PROBE, ROBUST
 _HELP = ("use fixed:<2A>, best-fixed[:<tol>], oracle[:<c>], eq11[:<safety>], tension[:<gain>:<safety>], "
          "probe[:<first_swing>:<safety>[:<growth>]], start-theta[:<k>:<safety>], ladder[:<first>:<growth>], "
          "supervised, model, identify[:<probe>], per-state, planner or PATH.zip (a glob pools seeds)")

@@ -5,9 +5,9 @@ physics (the simulator) with unknown parameters: it never reads the true context
 the observations its own actions produce (a test feeds its observations to a copy bound to
 another episode and gets the same actions). Each episode:
 
-1. **Probe.** From the start it swings a small ``probe`` 2A (default ``evaluate.IDENTIFY_PROBE``
-   = 5e-4, heat 2.5e-4, far below every context's 2A* >= 3.7e-3): the chain does not creep, but
-   a few sliders at each end slip and stick again, and every spring tension changes.
+1. **Probe.** From the start it swings a small ``probe`` 2A (default ``PROBE`` = 5e-4, heat
+   2.5e-4, far below every context's 2A* >= 3.7e-3): the chain does not creep, but a few
+   sliders at each end slip and stick again, and every spring tension changes.
 2. **Identify** (``ContextFit``). A half-cycle from a state at rest is a deterministic function
    of the state, the dilation and the context (tan_alpha, l0, mu_s - mu_d; mu_d is the space's
    fixed value). The state before it is known from the observation up to the context: the
@@ -39,7 +39,7 @@ another episode and gets the same actions). Each episode:
    that the reconstruction got wrong (large swings amplify a 1e-7 error of the state: near the
    onset the chain moves in bursts) is corrected by the next one. A correction is dear (the
    next half-cycle starts from theta = -A: it costs A + A'), so a plan's landing swing is made
-   robust (``robust`` = 4 in the evaluation): the smallest of 25 swings over [a, 1.1 a] that
+   robust (``robust``, default ``ROBUST`` = 4): the smallest of 25 swings over [a, 1.1 a] that
    lands from the reconstruction and from ``robust`` copies of it with the observation's
    rounding redrawn (tensions by ~6e-8 of themselves, l0 by ~1e-7), else the planner's a.
 
@@ -71,7 +71,12 @@ from slider_env.physics.forces import max_abs_rest_force
 from .planner import SimulatorPlanner
 from .policy import BaselinePolicy, ObservationDecoder
 
-__all__ = ["ContextFit", "IdentifyingPlanner"]
+__all__ = ["ContextFit", "IdentifyingPlanner", "PROBE", "ROBUST"]
+
+#: The probe's 2A, and the perturbed copies of the reconstruction a landing swing must land from
+#: (the values the v1 tables were measured with).
+PROBE = 5e-4
+ROBUST = 4
 
 
 class ContextFit:
@@ -253,9 +258,9 @@ class IdentifyingPlanner(BaselinePolicy):
 
     name = "identify"
 
-    def __init__(self, two_amp_max: float = 0.03, probe: float = 1e-3, scan: int = 40, fine: int = 24,
+    def __init__(self, two_amp_max: float = 0.03, probe: float = PROBE, scan: int = 40, fine: int = 24,
                  grid: int = 61, starts: int = 40, fit_tol: float = 1e-5, max_probes: int = 4,
-                 margin: float = 0.0, heat_cap: float = 0.03, robust: int = 4, robust_span: float = 0.1):
+                 margin: float = 0.0, heat_cap: float = 0.03, robust: int = ROBUST, robust_span: float = 0.1):
         super().__init__(two_amp_max)
         if not (isinstance(max_probes, int) and max_probes >= 1):
             raise ValueError(f"max_probes must be an integer >= 1, got {max_probes!r}")
