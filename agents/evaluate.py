@@ -13,7 +13,7 @@ amplitude within ``tol`` of the highest success rate); ``oracle[:<c>]`` (c x 2A*
 ``probe[:<first_swing>:<safety>[:<growth>]]`` (growth by default ``B.PROBE_GROWTH``) and
 ``start-theta[:<k>:<safety>]`` (partial observation);
 ``identify[:<probe>]`` (``sysid.IdentifyingPlanner``: probe, identify the context from the
-tensions, plan on the simulator; full view of a randomised task; probe ``IDENTIFY_PROBE``);
+tensions, plan on the simulator; full view of a randomised task; probe ``sysid.PROBE``);
 ``per-state`` (the per-state bound); ``planner`` (the simulator planner, a ceiling); ``PATH.zip``
 (a saved model, on the env kwargs of its run.json without ``bank_file``; a glob pools seeds into
 one row). Every spec is checked (``check_policy_spec``) before the first one is tuned or run.
@@ -80,8 +80,6 @@ LABELS = {"oracle": "context oracle ({c:g} x 2A*)", "eq11": "eq. 11{how} (safety
 #: it differs): probe:<first>:<safety> swings ``B.PROBE_GROWTH`` times larger while nothing creeps.
 OPTIONAL = {"probe": {"growth": B.PROBE_GROWTH}}
 ALIASES = {"eq11-true": "eq11"}
-#: The probe of ``identify`` without a number, and its perturbed models (``sysid``'s defaults).
-IDENTIFY_PROBE, IDENTIFY_ROBUST = PROBE, ROBUST
 _HELP = ("use fixed:<2A>, best-fixed[:<tol>], oracle[:<c>], eq11[:<safety>], tension[:<gain>:<safety>], "
          "probe[:<first_swing>:<safety>[:<growth>]], start-theta[:<k>:<safety>], ladder[:<first>:<growth>], "
          "supervised, model, identify[:<probe>], per-state, planner or PATH.zip (a glob pools seeds)")
@@ -138,6 +136,9 @@ def check_policy_spec(spec: str, task: str | None = None, flag: str = "policy") 
         if head == "tension" and task_spec(task).varies:
             raise ValueError(f"{flag} {spec!r}: the tension heuristic needs known physical parameters, "
                              f"not the varying context of {task}")
+        if head == "identify" and not (task_spec(task).varies and components(task).observer.mode == "full"):
+            raise ValueError(f"{flag} {spec!r}: identify reads the tensions of a varying context: {task} is not "
+                             "a randomised task of the full view")
 
 
 def parse_policy(spec: str, task: str, use_cache: bool = True, progress: bool = False, workers=None) -> dict:
@@ -186,11 +187,8 @@ def parse_policy(spec: str, task: str, use_cache: bool = True, progress: bool = 
     elif head == "per-state":
         pols, kind, default = [{"policy": "per-state"}], "bound", "per-state best fixed (bound)"
     elif head == "identify":
-        if not ts.varies or components(task).observer.mode != "full":
-            raise ValueError(f"identify reads the tensions of a varying context: {task} is not a randomised "
-                             "task of the full view")
-        pols = [{"policy": "identify", **B.grids_of(task).planner, "probe": nums[0] if nums else IDENTIFY_PROBE,
-                 "robust": IDENTIFY_ROBUST}]
+        pols = [{"policy": "identify", **B.grids_of(task).planner, "probe": nums[0] if nums else PROBE,
+                 "robust": ROBUST}]
         default = f"identify the context from a probe of 2A = {1e3 * pols[0]['probe']:g}e-3, then plan"
     elif head == "planner":
         pols, kind = [{"policy": "planner", **B.grids_of(task).planner}], "ceiling"

@@ -288,33 +288,37 @@ class IdentifyingPlanner(BaselinePolicy):
             raise ValueError("IdentifyingPlanner reads the tensions of a varying context: it needs "
                              "observation='full' and context='random'")
         self.space = u.space
-        model = copy.deepcopy(u)
+        self.planner.bind(env)  # its private copy of the env (and the margin's check against delta)
+        self.planner.env = None  # it plans from snapshots only, never from the bound env's state
+        model = self.planner.sim
         model.reset(options={"bank": "train", "index": 0})  # a template episode, replaced before use
         self.template = model.get_state()
-        self.planner.sim = model
-        self.planner.position = u.task.name == "position"
-        if self.planner.position and not self.planner.margin < float(u.task.delta):
-            raise ValueError(f"margin must satisfy 0 <= margin < delta = {u.task.delta!r}, got {self.planner.margin!r}")
-        self.planner.two_amp_max = self.two_amp_max = float(u.two_amp_max)
-        self.env = env
+        self.two_amp_max = self.planner.two_amp_max
         return self
 
-    def _snapshot(self, ctx: Context, obs: np.ndarray) -> dict:
+    def _model_state(self, ctx: Context, T: np.ndarray, theta: float, x: float, jump: float) -> dict:
+        """The planner's snapshot of a chain at rest with tensions T at ``theta``, displacement x
+        and last jump under the context ``ctx``: u from u_{n+1} - u_n = T_n + l0 theta, centred."""
+        u = np.concatenate(([0.0], np.cumsum(T + ctx.l0 * theta)))
+        u -= u.mean()
+        snap = copy.deepcopy(self.template)
+        snap.update(context=ctx, u=u, theta=theta, offset=0.0, _x=x, _xg0=0.5 * ctx.l0 * (u.size - 1) - x,
+                    _jump=jump, _steps=self._steps, _heat_total=self._heat, _p0=u.copy())
+        return snap
+
+    def _snapshot(self, ctx: Context, obs: np.ndarray) -> dict | None:
+        """The reconstruction of the observed chain under ``ctx`` (``_model_state``), or None when
+        ``ctx`` says it is not at rest (module docstring)."""
         d = self.dec
         o = obs[None]
-        T, th, x = d.tensions(o)[0], float(d.theta(o)[0]), float(d.displacement(o)[0])
-        u = np.concatenate(([0.0], np.cumsum(T + ctx.l0 * th)))
-        u -= u.mean()
-        N = u.size
+        T, th = d.tensions(o)[0], float(d.theta(o)[0])
+        snap = self._model_state(ctx, T, th, float(d.displacement(o)[0]), float(d.jump(o)[0]))
         cos = 1.0 / math.sqrt(1.0 + ctx.tan_alpha ** 2)
-        fmax = max_abs_rest_force(u, ctx.tan_alpha * cos, ctx.l0 * th)
+        fmax = max_abs_rest_force(snap["u"], ctx.tan_alpha * cos, ctx.l0 * th)
         if fmax > ctx.mu_s * cos:  # a slider above the threshold: rounding (at rest means mu_s cos >= |F|)
             if fmax > ctx.mu_s * cos * (1.0 + 1e-6):  # or a wrong estimate: no model to plan on
                 return None
-            ctx = Context(ctx.tan_alpha, ctx.l0, fmax / cos * (1.0 + 1e-12), ctx.mu_d)
-        snap = copy.deepcopy(self.template)
-        snap.update(context=ctx, u=u, theta=th, offset=0.0, _x=x, _xg0=0.5 * ctx.l0 * (N - 1) - x,
-                    _jump=float(d.jump(o)[0]), _steps=self._steps, _heat_total=self._heat, _p0=u.copy())
+            snap["context"] = Context(ctx.tan_alpha, ctx.l0, fmax / cos * (1.0 + 1e-12), ctx.mu_d)
         return snap
 
     def two_amps(self, obs, state, episode_start):
@@ -365,10 +369,8 @@ class IdentifyingPlanner(BaselinePolicy):
             rng = np.random.default_rng([k, self._steps])
             l0 = ctx.l0 * (1.0 + 1e-7 * rng.standard_normal())
             T2 = T * (1.0 + 6e-8 * rng.standard_normal(T.size))
-            u2 = np.concatenate(([0.0], np.cumsum(T2 + l0 * snap["theta"])))
-            u2 -= u2.mean()
-            c = Context(ctx.tan_alpha, l0, ctx.mu_s, ctx.mu_d)
-            s = dict(snap, context=c, u=u2, _xg0=0.5 * l0 * (u2.size - 1) - snap["_x"], _p0=u2.copy())
+            s = self._model_state(Context(ctx.tan_alpha, l0, ctx.mu_s, ctx.mu_d), T2, snap["theta"], snap["_x"],
+                                  snap["_jump"])
             try:
                 self.planner.sim.set_state(s)
             except ValueError:
