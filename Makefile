@@ -5,7 +5,7 @@ PIP    := $(PY) -m pip
 STAMP  := $(VENV)/.installed
 OUT    ?= demo_out
 
-.PHONY: setup demo test test-slow bench profile reproduce-full reproduce-report agents-train agents-evaluate agents-random-train agents-random-evaluate agents-v1-train agents-v1-imitate agents-v1-evaluate clean-cache clean
+.PHONY: setup demo test test-slow bench profile reproduce-full reproduce-report agents-train agents-evaluate agents-random-train agents-random-evaluate agents-v1-train agents-v1-imitate agents-v1-probe agents-v1-evaluate clean-cache clean
 
 setup: $(STAMP)
 
@@ -126,6 +126,20 @@ agents-v1-imitate: setup
 	  --frame-stack 2 --norm-obs --n-states 512 --dagger 3 --label-steps 200 --epochs 100 --seed $$s --workers 2 \
 	  --out agents/models/random_position_v1_imitate_probe_s$$s || exit 1; done
 
+# SAC on the probe's response (agents/models/random_unjam_v1_sac_probe_s*, 3 seeds): every episode
+# starts with a forced probe of 2A = 5e-4 and the observation is the last two views
+# (agents/probe_first.py); the full view's tuned settings, 3e4 steps, then continued to 6e4 (its
+# curve still fell at 3e4; a resumed run re-seeds, so the two stages are what reproduces it).
+PROBE_RUN = runs/v1/random_unjam_v1_sac_probe_s$$s
+agents-v1-probe: setup
+	for s in 1 2 3; do for n in 30000 60000; do NUMBA_NUM_THREADS=1 $(VENV)/bin/slider-chain train --algo sac \
+	  --task random_unjam_v1 --probe 5e-4 --timesteps $$n --seed $$s --resume --checkpoint-freq 10000 \
+	  --eval-freq 10000 --numba-threads 1 --no-progress-bar --out $(PROBE_RUN) || exit 1; done; \
+	  mkdir -p agents/models/random_unjam_v1_sac_probe_s$$s/eval; \
+	  cp $(PROBE_RUN)/model.zip $(PROBE_RUN)/vecnormalize.pkl $(PROBE_RUN)/run.json $(PROBE_RUN)/run.30000.json \
+	     agents/models/random_unjam_v1_sac_probe_s$$s/; \
+	  cp $(PROBE_RUN)/eval/*.npz agents/models/random_unjam_v1_sac_probe_s$$s/eval/; done
+
 # The v1 tables (agents/results/random_*_v1_table.md): every baseline (the supervised one and the
 # ladder included), the model-based agent, the learned rows (3 seeds pooled), the bound and the
 # ceiling, each (state, policy) at 3 replicas with perturbed actions; the leak report; the curves.
@@ -136,6 +150,7 @@ agents-v1-evaluate: setup
 	  --policy "SAC full=agents/models/random_unjam_v1_sac_full_s*/model.zip" \
 	  --policy "PPO partial=agents/models/random_unjam_v1_ppo_partial_s*/model.zip" \
 	  --policy "SAC partial=agents/models/random_unjam_v1_sac_partial_s*/model.zip" \
+	  --policy probe-read --policy "SAC probe=agents/models/random_unjam_v1_sac_probe_s*/model.zip" \
 	  --policy identify --policy per-state --policy planner
 	NUMBA_NUM_THREADS=1 $(VENV)/bin/slider-chain evaluate --task random_position_v1 --out agents/results --workers 2 --replicas 3 \
 	  --n-extrap 128 --policy best-fixed --policy oracle --policy eq11 --policy probe --policy supervised \

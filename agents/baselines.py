@@ -65,7 +65,8 @@ from slider_env.physics.layout import EXACT_SOLVER_VERSION
 
 from . import components, make_env, task_spec
 from .planner import SimulatorPlanner
-from .policy import BaselinePolicy, ObservationDecoder
+from .policy import BaselinePolicy, ObservationDecoder, file_digest, one_thread
+from .policy import row_state as _row_state
 from .train import load_sb3_policy
 
 #: A jump larger than this (distance units) counts as creep for the probing rule.
@@ -334,15 +335,6 @@ class StartThetaRule(ProbingRule):
         super().__init__(decoder, None, safety, growth, C, start_k=k)
 
 
-def _row_state(state, episode_start, K: int, width: int) -> tuple[np.ndarray, np.ndarray]:
-    """(an SB3 state per row [K, width], NaN where an episode starts; the start mask [K])."""
-    st = np.full((K, width), np.nan) if state is None else np.array(state, dtype=np.float64).reshape(K, width)
-    starts = np.ones(K, dtype=bool) if state is None or episode_start is None else \
-        np.asarray(episode_start, bool).reshape(K)
-    st[starts] = np.nan
-    return st, starts
-
-
 class Ladder(BaselinePolicy):
     """An escalation ladder: the k-th half-cycle of an episode (k = 0, 1, ...) has
     2A = first x growth^k (capped at 2A_max). It reads nothing but the episode's step count (a
@@ -440,30 +432,17 @@ class ModelPolicy(BaselinePolicy):
         return out, state
 
 
-def one_thread():
-    """scikit-learn's OpenMP on one thread: a policy predicts a few rows per step, where thread
-    start-up and spinning cost more than the work (and the pool's processes share the cores)."""
-    from threadpoolctl import threadpool_limits
-
-    return threadpool_limits(1)
-
-
-def file_digest(path) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:20]
-
-
-
 RULES = {"eq11": Eq11Feedback, "tension": TensionHeuristic, "oracle": ContextOracle, "probe": ProbingRule,
          "start-theta": StartThetaRule, "ladder": Ladder, "supervised": Supervised, "model": ModelPolicy}
 
 
 def make_policy(spec: dict, env, task: str):
     """The policy of a JSON-able spec {"policy": "fixed" | "eq11" | "tension" | "oracle" |
-    "probe" | "start-theta" | "ladder" | "supervised" | "model" | "planner" | "identify" | "sb3", its
-    arguments...}
-    acting in ``env``."""
+    "probe" | "start-theta" | "ladder" | "supervised" | "model" | "planner" | "identify" | "probe-fixed" |
+    "probe-read" | "sb3", its arguments...} acting in ``env``."""
     kind = spec["policy"]
-    kw = {k: v for k, v in spec.items() if k != "policy" and (k != "digest" or kind in ("supervised", "model"))}
+    kw = {k: v for k, v in spec.items()
+          if k != "policy" and (k != "digest" or kind in ("supervised", "model", "probe-read"))}
     if kind == "fixed":
         return FixedAmplitude(two_amp_max=env.unwrapped.two_amp_max, **kw)
     if kind == "planner":
@@ -472,6 +451,11 @@ def make_policy(spec: dict, env, task: str):
         from .sysid import IdentifyingPlanner
 
         return IdentifyingPlanner(two_amp_max=env.unwrapped.two_amp_max, **kw).bind(env)
+    if kind in ("probe-fixed", "probe-read"):
+        from . import probe_policies as pp
+
+        cls = pp.ProbeThenFixed if kind == "probe-fixed" else pp.ProbeReader
+        return cls(ObservationDecoder.from_env(env), **kw)
     if kind == "sb3":
         return load_sb3_policy(task=task, **kw)
     if kind not in RULES:
@@ -730,14 +714,16 @@ def train_indices(task: str, n: int | None) -> list:
 
 
 def amplitude_table(task: str, bank: str, indices: Sequence[int], amps, workers=None, use_cache: bool = True,
-                    progress: bool = False, label: str = "fixed-amplitude table") -> dict:
+                    progress: bool = False, label: str = "fixed-amplitude table", base: dict | None = None) -> dict:
     """success, heat, steps [S, G] of fixed-amplitude episodes: state ``indices[s]`` with
-    2A = ``amps[s, g]`` every half-cycle."""
+    2A = ``amps[s, g]`` every half-cycle (``base``: the spec {**base, "two_amp": 2A} of another
+    policy of one amplitude instead of {"policy": "fixed", ...}, e.g. a probe first)."""
     idx = [int(i) for i in indices]
     amps = np.asarray(amps, dtype=np.float64)
     if amps.shape[0] != len(idx):
         raise ValueError(f"amps must have one row per state ({len(idx)}), got shape {amps.shape}")
-    reqs = [(bank, i, [{"policy": "fixed", "two_amp": a} for a in row], {}) for i, row in zip(idx, amps.tolist())]
+    base = {"policy": "fixed"} if base is None else dict(base)
+    reqs = [(bank, i, [{**base, "two_amp": a} for a in row], {}) for i, row in zip(idx, amps.tolist())]
     recs = state_results("outcomes", task, reqs, workers, use_cache, progress,
                          f"{label}: {amps.shape[1]} amplitudes x {len(idx)} states ({task}, {bank})")
     return {"indices": np.array(idx), "amps": amps, **{k: np.array([r[k] for r in recs]).reshape(amps.shape)
@@ -819,21 +805,21 @@ def per_state_choice(tab: dict) -> dict:
 
 
 def per_state_bound(task: str, bank: str, indices: Sequence[int], workers=None, use_cache: bool = True,
-                    progress: bool = False) -> dict:
+                    progress: bool = False, policy: dict | None = None) -> dict:
     """Each state's best fixed amplitude (``per_state_choice``) on ``per_state`` (x the state's
     2A* when ``per_state_relative``), refined over +-1 step around each state's best by
-    ``per_state_refine`` when set."""
+    ``per_state_refine`` when set (``policy``: ``amplitude_table``'s ``base``)."""
     g = grids_of(task)
     idx, tac, _ = bank_physics(task, bank, indices)
     base = np.array(g.per_state)
     amps = tac[:, None] * base[None, :] if g.per_state_relative else np.tile(base, (len(idx), 1))
-    tab = amplitude_table(task, bank, idx, amps, workers, use_cache, progress, "per-state bound")
+    tab = amplitude_table(task, bank, idx, amps, workers, use_cache, progress, "per-state bound", policy)
     if g.per_state_refine:
         best = [select_best(base, tab["success"][k], tab["heat"][k]) for k in range(len(idx))]
         step = base[1] - base[0]
         offs = np.arange(-step, step + 1e-12, g.per_state_refine)
         fine = amplitude_table(task, bank, idx, tac[:, None] * np.array([base[b] + offs for b in best]), workers,
-                               use_cache, progress, "per-state refinement")
+                               use_cache, progress, "per-state refinement", policy)
         tab = {k: np.concatenate([tab[k], fine[k]], axis=1) if k != "indices" else tab[k] for k in tab}
     return per_state_choice(tab)
 

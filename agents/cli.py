@@ -143,7 +143,8 @@ def register_evaluate(sub) -> None:
     p.add_argument("--policy", action="append", default=[],
                    help="fixed:<2A> | best-fixed[:<tol>] | oracle[:<c>] | eq11[:<safety>] | "
                         "tension[:<gain>:<safety>] | probe[:<first>:<safety>[:<growth>]] | start-theta[:<k>:<safety>] | "
-                        "ladder[:<first>:<growth>] | supervised | model | per-state | planner | PATH.zip "
+                        "ladder[:<first>:<growth>] | supervised | model | identify[:<probe>] | probe-read[:<probe>] | "
+                        "per-state | planner | PATH.zip "
                         "(a glob pools seeds); LABEL=SPEC sets the label; repeatable")
     p.add_argument("--out", default=config.OUT_ROOT, help="directory of the table, JSON and plots ('' for none)")
     p.add_argument("--n-states", type=int, default=None,

@@ -64,6 +64,9 @@ class Args:
     """YAML hyperparameter file; None: agents/hyperparams/<algo>_<task>[_partial].yml"""
     overrides: dict = field(default_factory=dict)
     """hyperparameters that replace the file's (e.g. {"learning_rate": 1e-4})"""
+    probe: float | None = None
+    """2A of a probing half-cycle forced at the start of every episode, the observation then the
+    last two views (agents/probe_first.py); None: the plain env"""
     out: str = f"{OUT_ROOT}/run"
     """run directory: model.zip, vecnormalize.pkl, run.json, config.json, tb/, checkpoints/, eval/, best/"""
     eval_freq: int = 10_000
@@ -131,6 +134,8 @@ def run_record(args: Args, env_id: str, env_kwargs: dict, hyperparams: dict) -> 
     hp = {k: v for k, v in hyperparams.items() if k != "n_timesteps"}
     rec = {"algo": args.algo, "task": args.task, "env_id": env_id, "observation": args.observation,
            "seed": args.seed, "env_kwargs": env_kwargs, "hyperparams": hp}
+    if args.probe is not None:
+        rec["probe"] = args.probe
     return json.loads(json.dumps(rec, sort_keys=True, default=str))
 
 
@@ -218,6 +223,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--timesteps", dest="total_timesteps", type=int, default=None, help=_doc("total_timesteps"))
     p.add_argument("--num-envs", type=int, default=None, help=_doc("num_envs"))
     p.add_argument("--seed", type=int, default=d.seed, help=_doc("seed"))
+    p.add_argument("--probe", type=float, default=None, help=_doc("probe"))
     p.add_argument("--env-kwargs", type=json.loads, default={}, help='JSON, e.g. \'{"observation": "partial"}\'')
     p.add_argument("--hyperparams", default=None, help=_doc("hyperparams"))
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",

@@ -67,7 +67,7 @@ SPECS = {
     "probe": [("first_swing", "the first swing", 0.0, True), ("safety", "the safety factor", 0.0, True),
               ("growth", "the growth", 1.0, True)],
     "start-theta": [("k", "k", 0.0, True), ("safety", "the safety factor", 0.0, True)], "per-state": [], "planner": [],
-    "identify": [("probe", "the probe 2A", 0.0, True)],
+    "identify": [("probe", "the probe 2A", 0.0, True)], "probe-read": [("probe", "the probe 2A", 0.0, True)],
     "ladder": [("first", "the first 2A", 0.0, True), ("growth", "the growth", 1.0, False)], "supervised": [],
     "model": [],
 }
@@ -82,7 +82,8 @@ OPTIONAL = {"probe": {"growth": B.PROBE_GROWTH}}
 ALIASES = {"eq11-true": "eq11"}
 _HELP = ("use fixed:<2A>, best-fixed[:<tol>], oracle[:<c>], eq11[:<safety>], tension[:<gain>:<safety>], "
          "probe[:<first_swing>:<safety>[:<growth>]], start-theta[:<k>:<safety>], ladder[:<first>:<growth>], "
-         "supervised, model, identify[:<probe>], per-state, planner or PATH.zip (a glob pools seeds)")
+         "supervised, model, identify[:<probe>], probe-read[:<probe>], per-state, planner or PATH.zip (a glob pools "
+         "seeds)")
 
 
 # ---------------------------------------------------------------------------------- specs
@@ -136,8 +137,9 @@ def check_policy_spec(spec: str, task: str | None = None, flag: str = "policy") 
         if head == "tension" and task_spec(task).varies:
             raise ValueError(f"{flag} {spec!r}: the tension heuristic needs known physical parameters, "
                              f"not the varying context of {task}")
-        if head == "identify" and not (task_spec(task).varies and components(task).observer.mode == "full"):
-            raise ValueError(f"{flag} {spec!r}: identify reads the tensions of a varying context: {task} is not "
+        if head in ("identify", "probe-read") and not (task_spec(task).varies and
+                                                       components(task).observer.mode == "full"):
+            raise ValueError(f"{flag} {spec!r}: {head} reads the tensions of a varying context: {task} is not "
                              "a randomised task of the full view")
 
 
@@ -190,6 +192,14 @@ def parse_policy(spec: str, task: str, use_cache: bool = True, progress: bool = 
         pols = [{"policy": "identify", **B.grids_of(task).planner, "probe": nums[0] if nums else PROBE,
                  "robust": ROBUST}]
         default = f"identify the context from a probe of 2A = {1e3 * pols[0]['probe']:g}e-3, then plan"
+    elif head == "probe-read":
+        from .reader import PROBE as READ_PROBE
+        from .reader import fit_reader
+
+        res = fit_reader(task, nums[0] if nums else READ_PROBE, **kw)
+        pols, kind, info = [res.best], "learned", {"search": res.to_dict()}
+        default = (f"probe and read (a probe of 2A = {1e3 * res.best['probe']:g}e-3, then a learned swing: "
+                   f"margin {res.best['margin']:+.2f}, out-of-fold R² {res.extra['oof_r2']:.2f})")
     elif head == "planner":
         pols, kind = [{"policy": "planner", **B.grids_of(task).planner}], "ceiling"
         default = "simulator planner, 1-2 swings (ceiling)"
@@ -556,11 +566,13 @@ def plot_learning_curves(curves: list[dict], path: str, title: str = "") -> None
     """Success rate and mean heat of the runs' evaluations against training steps, one line per run."""
     plt = _pyplot()
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4))
-    key = lambda c: (c["algo"], c["task"], c.get("observation", "full"), c.get("bank", ""))  # noqa: E731
+    key = lambda c: (c["algo"], c["task"], c.get("observation", "full"), c.get("bank", ""),  # noqa: E731
+                     c.get("probe") or 0.0)
     groups = sorted({key(c) for c in curves})
     for c in curves:
-        algo, tsk, obs, bank = key(c)
-        lab = f"{algo.upper()} {tsk}{' partial' if obs != 'full' else ''}{' ' + bank if bank else ''} s{c['seed']}"
+        algo, tsk, obs, bank, probe = key(c)
+        lab = (f"{algo.upper()} {tsk}{' partial' if obs != 'full' else ''}{' ' + bank if bank else ''}"
+               f"{f' probe {probe:g}' if probe else ''} s{c['seed']}")
         for ax, y in ((a1, 100 * np.array(c["success_rate"])), (a2, 1e3 * np.array(c["mean_heat"]))):
             ax.plot(c["timesteps"], y, color=f"C{groups.index(key(c)) % 10}", alpha=0.8, label=lab)
     for ax, lab in ((a1, "eval-bank success rate (%)"), (a2, "eval-bank mean heat (×10⁻³)")):

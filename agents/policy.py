@@ -4,6 +4,9 @@ observation, from the env's observation layout and context space)."""
 
 from __future__ import annotations
 
+import hashlib
+from pathlib import Path
+
 import numpy as np
 
 from . import components
@@ -128,3 +131,24 @@ class BaselinePolicy:
         a = np.clip(2.0 * ta / self.two_amp_max - 1.0, -1.0, 1.0).astype(np.float32).reshape(-1, 1)
         return (a[0] if single else a), state
 
+
+def row_state(state, episode_start, K: int, width: int) -> tuple[np.ndarray, np.ndarray]:
+    """(an SB3 state per row [K, width], NaN where an episode starts; the start mask [K])."""
+    st = np.full((K, width), np.nan) if state is None else np.array(state, dtype=np.float64).reshape(K, width)
+    starts = np.ones(K, dtype=bool) if state is None or episode_start is None else \
+        np.asarray(episode_start, bool).reshape(K)
+    st[starts] = np.nan
+    return st, starts
+
+
+def one_thread():
+    """scikit-learn's OpenMP on one thread: a policy predicts a few rows per step, where thread
+    start-up and spinning cost more than the work (and the pool's processes share the cores)."""
+    from threadpoolctl import threadpool_limits
+
+    return threadpool_limits(1)
+
+
+def file_digest(path) -> str:
+    """The first 20 hex digits of a file's SHA-256 (a saved model's identity in a policy spec)."""
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:20]

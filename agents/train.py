@@ -35,6 +35,11 @@ What ``train`` does:
 6. At the end: ``<out>/model.zip``, ``<out>/vecnormalize.pkl`` and ``<out>/run.json`` (arguments,
    record, resolved hyperparameters, wall time, versions, last evaluation).
 
+``probe`` (2A): every episode of the training and eval envs starts with a forced probing
+half-cycle and the observation is the last two views (``probe_first.ProbeFirstVecEnv``); the
+run.json's ``args.probe`` makes ``load_sb3_policy`` return a ``probe_first.ProbeFirstPolicy``,
+which plays the same in the plain env.
+
 Threads: torch uses ``torch_threads`` (default 1); ``numba_threads`` (default None: leave it)
 calls ``numba.set_num_threads`` for the vector env's parallel step.
 
@@ -74,7 +79,7 @@ from stable_baselines3.common.vec_env import VecMonitor, VecNormalize, sync_envs
 
 from slider_env.sb3 import BankOrder, SB3VecEnv
 
-from . import task_spec
+from . import components, task_spec
 from .config import (ALGOS, EVAL_START_VARYING, RUN_KEYS, Args, check_run_dir, clear_run_dir, hyperparams_path,
                      is_complete, latest_checkpoint, load_hyperparams, run_record)
 
@@ -136,20 +141,30 @@ def check_overrides(algo: str, overrides: dict) -> None:
 
 
 # ---------------------------------------------------------------------------------- envs
-def make_train_monitor(task: str, num_envs: int, seed: int, env_kwargs: dict) -> VecMonitor:
+def _probing(venv, probe: float | None):
+    """``venv`` in ``ProbeFirstVecEnv`` when a probe is given."""
+    if probe is None:
+        return venv
+    from .probe_first import ProbeFirstVecEnv
+
+    base = venv.venv if isinstance(venv, VecMonitor) else venv
+    return ProbeFirstVecEnv(venv, probe, base.venv.two_amp_max)
+
+
+def make_train_monitor(task: str, num_envs: int, seed: int, env_kwargs: dict, probe: float | None = None):
     venv = SB3VecEnv.from_id(task_spec(task).env_id, num_envs, bank="train", **env_kwargs)
     venv.seed(seed)
-    return VecMonitor(venv)
+    return _probing(VecMonitor(venv), probe)
 
 
 def make_eval_env(task: str, num_envs: int, env_kwargs: dict, normalize: dict, bank: str = "eval",
-                  start: int = 0) -> VecNormalize:
+                  start: int = 0, probe: float | None = None) -> VecNormalize:
     venv = SB3VecEnv.from_id(task_spec(task).env_id, num_envs, **env_kwargs)
     size = len(venv.venv.banks[bank])
     if not 0 <= start < size:
         raise ValueError(f"eval_start must be in 0..{size - 1}, got {start!r}")
     venv.start_order = BankOrder(bank, start, size, num_envs)
-    return VecNormalize(VecMonitor(venv), training=False, **{**normalize, "norm_reward": False})
+    return VecNormalize(_probing(VecMonitor(venv), probe), training=False, **{**normalize, "norm_reward": False})
 
 
 def _episode_end(task: str, info: dict) -> tuple[float, bool]:
@@ -365,6 +380,9 @@ def train(args: Args) -> dict:
         args = _with(args, eval_start=EVAL_START_VARYING if spec.varies else 0)
     if args.observation not in ("full", "partial"):
         raise ValueError(f"observation must be 'full' or 'partial', got {args.observation!r}")
+    if args.probe is not None and args.algo == "ppo_lstm":
+        raise ValueError("probe: the probing wrapper feeds the last two views to a feed-forward policy "
+                         "(algo ppo or sac), not ppo_lstm")
     hp_file = args.hyperparams or hyperparams_path(args.algo, args.task, args.observation)
     raw = load_hyperparams(hp_file, env_id)
     check_overrides(args.algo, args.overrides)
@@ -384,6 +402,10 @@ def train(args: Args) -> dict:
     env_kwargs = {**run.get("env_kwargs", {}), **args.env_kwargs}
     if args.observation != "full":
         env_kwargs["observation"] = args.observation
+    if args.probe is not None:
+        from .probe_policies import check_probe
+
+        check_probe(args.probe, components(args.task, env_kwargs).action.two_amp_max)
     gamma = float(algo_kwargs.get("gamma", 0.99))
     out = Path(args.out)
     record = run_record(args, env_id, env_kwargs, raw)
@@ -406,7 +428,7 @@ def train(args: Args) -> dict:
 
     # -- envs and model, built before anything is written
     Algo = ALGO_CLASSES[args.algo]
-    mon = make_train_monitor(args.task, num_envs, args.seed + done_steps, env_kwargs)
+    mon = make_train_monitor(args.task, num_envs, args.seed + done_steps, env_kwargs, args.probe)
     if ckpt is None:
         env = VecNormalize(mon, gamma=gamma, **run["normalize"])
         try:
@@ -423,7 +445,8 @@ def train(args: Args) -> dict:
         model.set_random_seed(args.seed + done_steps)
         if (ckpt / "replay_buffer.pkl").is_file():
             model.load_replay_buffer(ckpt / "replay_buffer.pkl")
-    eval_env = make_eval_env(args.task, args.eval_envs, env_kwargs, run["normalize"], args.eval_bank, args.eval_start)
+    eval_env = make_eval_env(args.task, args.eval_envs, env_kwargs, run["normalize"], args.eval_bank, args.eval_start,
+                             args.probe)
     if replace:
         clear_run_dir(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -591,10 +614,11 @@ def algo_of(path: str) -> str | None:
 
 
 def load_sb3_policy(path: str, task: str | None = None, env_kwargs: dict | None = None,
-                    frame_stack: int | None = None) -> SB3Policy:
+                    frame_stack: int | None = None):
     """A saved model with its ``VecNormalize`` statistics (module docstring), for the env kwargs it
     was trained with (its run.json's) unless given, reading ``frame_stack`` observations (its
-    run.json's "frame_stack", default 1, unless given)."""
+    run.json's "frame_stack", default 1, unless given): an ``SB3Policy``, or a
+    ``probe_first.ProbeFirstPolicy`` for a run trained with a probe (its run.json's args.probe)."""
     if not os.path.isfile(path):
         raise ValueError(f"no such model file {path!r}")
     algo = algo_of(path)
@@ -608,12 +632,18 @@ def load_sb3_policy(path: str, task: str | None = None, env_kwargs: dict | None 
     if model is None:
         raise ValueError(f"{path!r} is not a loadable PPO/SAC/RecurrentPPO model ({'; '.join(errors)})")
     vn_path, vn, run = find_vecnormalize(path), None, run_summary(path)
+    probe = run.get("args", {}).get("probe")
+    kw = {k: v for k, v in (run.get("env_kwargs", {}) if env_kwargs is None else env_kwargs).items()
+          if k != "bank_file"}
+    venv = None if vn_path is None and probe is None else \
+        SB3VecEnv.from_id(task_spec(task or run.get("args", {}).get("task", "unjam")).env_id, 1, **kw)
     if vn_path is not None:
-        kw = {k: v for k, v in (run.get("env_kwargs", {}) if env_kwargs is None else env_kwargs).items()
-              if k != "bank_file"}
-        vn = VecNormalize.load(vn_path, SB3VecEnv.from_id(task_spec(task or run.get("args", {}).get(
-            "task", "unjam")).env_id, 1, **kw))
+        vn = VecNormalize.load(vn_path, _probing(venv, probe))
         vn.training = vn.norm_reward = False
+    if probe is not None:
+        from .probe_first import ProbeFirstPolicy
+
+        return ProbeFirstPolicy(model, vn, probe, venv.venv.two_amp_max, path)
     return SB3Policy(model, vn, path, run.get("frame_stack", 1) if frame_stack is None else frame_stack)
 
 
@@ -631,4 +661,6 @@ def learning_curves(run_dirs) -> list[dict]:
                     "bank": Path(kw["bank_file"]).stem if kw.get("bank_file") else "",
                     "wall_s": run.get("wall_s"), "timesteps": z["timesteps"].tolist(),
                     "mean_heat": z["heat"].mean(axis=1).tolist(), "success_rate": z["success"].mean(axis=1).tolist()})
+        if args.get("probe") is not None:
+            out[-1]["probe"] = args["probe"]
     return out

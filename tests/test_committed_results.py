@@ -129,8 +129,9 @@ def test_random_position_rows():
 
 
 def test_random_unjam_v1_rows():
-    """The v1 table's unperturbed episodes (replica 0): the rules, a learned seed, the bound and the
-    ceiling (the supervised and model-based rows read pickled regressors of the agents' cache)."""
+    """The v1 table's unperturbed episodes (replica 0): the rules, a learned seed of each SB3 row,
+    the identifying planner, the bound and the ceiling (the supervised and model-based rows read
+    pickled regressors of the agents' cache; the probe-and-read row: ``test_reader.py``)."""
     t = "random_unjam_v1"
     ld = tuned(t, "ladder")
     check(t, [(f"fixed:{tuned(t, 'best-fixed')['two_amp']}", "best-fixed", 0, True),
@@ -142,6 +143,7 @@ def test_random_unjam_v1_rows():
                False),
               (model("random_unjam_v1_ppo_partial_s3"), "agents/models/random_unjam_v1_ppo_partial_s*/model.zip", 2,
                False),
+              (model("random_unjam_v1_sac_probe_s2"), "agents/models/random_unjam_v1_sac_probe_s*/model.zip", 1, False),
               ("identify", "identify", 0, False)],
           n_states=3, n_extrap=2)
     check(t, [("per-state", "per-state", 0, True), ("planner", "planner", 0, True)], n_states=1, n_extrap=1)

@@ -1,0 +1,87 @@
+"""The probe-and-read agent's policies (the agent, its fit and its measurements: ``reader``):
+``ProbeThenFixed`` (a probe, then one fixed 2A: the label and margin episodes) and
+``ProbeReader`` (a probe, then the swing a regressor reads from the views before and after it)."""
+
+from __future__ import annotations
+
+import math
+import pickle
+
+import numpy as np
+
+from .policy import BaselinePolicy, ObservationDecoder, file_digest, one_thread, row_state
+
+#: The probe's 2A (the first half-cycle of every episode).
+PROBE = 5e-4
+
+
+def check_probe(probe, two_amp_max: float) -> float:
+    """The probe's 2A, in (0, two_amp_max] (``ValueError`` naming it otherwise)."""
+    if isinstance(probe, bool) or not isinstance(probe, (int, float)) or not (
+            math.isfinite(probe) and 0.0 < probe <= two_amp_max):
+        raise ValueError(f"probe must satisfy 0 < probe <= two_amp_max = {two_amp_max}, got {probe!r}")
+    return float(probe)
+
+
+def _positive_two_amp(v) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0.0):
+        raise ValueError(f"two_amp must be a finite number > 0, got {v!r}")
+    return float(v)
+
+
+def features(o0: np.ndarray, o1: np.ndarray) -> np.ndarray:
+    """[K, 3 dim] float64 regressor features of the observations at reset and after the probe:
+    (o_0, o_1, o_1 - o_0)."""
+    a, b = np.asarray(o0, dtype=np.float64), np.asarray(o1, dtype=np.float64)
+    return np.concatenate([a, b, b - a], axis=1)
+
+
+class ProbeThenFixed(BaselinePolicy):
+    """2A = ``probe`` on the first half-cycle of an episode, then ``two_amp`` every half-cycle (the
+    label and margin episodes of ``fit_reader``). SB3 ``state``: the half-cycle count per row."""
+
+    name = "probe-fixed"
+
+    def __init__(self, decoder: ObservationDecoder, probe: float, two_amp: float):
+        super().__init__(decoder.two_amp_max)
+        self.probe = check_probe(probe, self.two_amp_max)
+        self.two_amp = _positive_two_amp(two_amp)
+
+    def two_amps(self, obs, state, episode_start):
+        st, starts = row_state(state, episode_start, obs.shape[0], 1)
+        k = np.where(starts, 0.0, st[:, 0] + 1.0)
+        return np.where(k == 0, self.probe, self.two_amp), k[:, None]
+
+
+class ProbeReader(BaselinePolicy):
+    """The probe-and-read agent (module docstring): ``probe`` on the first half-cycle, then
+    exp(f(features(o_0, o_1)) + ``margin``) kept. SB3 ``state`` per row: (half-cycles played,
+    the 2A read or NaN, o_0)."""
+
+    name = "probe-read"
+
+    def __init__(self, decoder: ObservationDecoder, path: str, probe: float = PROBE, margin: float = 0.0,
+                 digest: str | None = None):
+        super().__init__(decoder.two_amp_max)
+        if decoder.layout["tensions"] is None or not decoder.space.varies:
+            raise ValueError("the probe-and-read agent reads the tensions of a varying context (full view)")
+        if digest is not None and file_digest(path) != digest:
+            raise ValueError(f"the reader model {path!r} is not the one its spec names (digest)")
+        with open(path, "rb") as f:
+            self.model = pickle.load(f)  # noqa: S301 - the project's own cache file, checked by its digest
+        self.probe = check_probe(probe, self.two_amp_max)
+        self.margin, self.dim = float(margin), decoder.dim
+
+    def two_amps(self, obs, state, episode_start):
+        K = obs.shape[0]
+        st, starts = row_state(state, episode_start, K, 2 + self.dim)
+        st[starts, 0] = 0.0
+        st[starts, 2:] = obs[starts]
+        read = ~starts & (st[:, 0] == 1.0)
+        if read.any():
+            with one_thread():
+                f = self.model.predict(features(st[read, 2:], obs[read].astype(np.float64)))
+            st[read, 1] = np.minimum(np.exp(f + self.margin), self.two_amp_max)
+        out = np.where(st[:, 0] == 0.0, self.probe, st[:, 1])
+        st[:, 0] += 1.0
+        return out, st

@@ -1,0 +1,108 @@
+"""The probe-and-read agent: a learned identification of the hidden chain from its response to a probe.
+
+    slider-chain evaluate --task random_unjam_v1 --policy probe-read
+
+With the context hidden, the full view at reset (the settled chain's tensions) tells a regressor
+little of the unjamming amplitude (the supervised baseline's out-of-fold R^2 is ~0.4 on v1). A
+small first swing asks the chain: every spring that does not slip shifts its tension by
+-l0 d theta (u_{n+1} - u_n = T_n + l0 theta), so the view after the probe holds the spring
+stiffness l0, and the end sliders that slip hold the friction and the slope. The agent is
+
+1. **Probe**: the first half-cycle of an episode plays 2A = ``probe`` (default ``PROBE`` =
+   5e-4, far below every 2A* of the bank: heat 2.5e-4, nothing creeps).
+2. **Read**: 2A = exp(f(o_0, o_1) + m) from the second half-cycle on, kept for the rest of the
+   episode (as the supervised baseline keeps its one amplitude); o_0, o_1 the observations at
+   reset and after the probe, f a gradient-boosting regressor on the features (o_0, o_1,
+   o_1 - o_0) (``features``), m a log margin.
+3. **Learn** (``fit_reader``), on the first ``n_supervised`` train entries only: the label of
+   each state is log of its best amplitude *after the probe* (``baselines.per_state_bound`` of
+   ``ProbeThenFixed`` episodes: the per-state grid x the state's 2A*, refined; the true context
+   is read there to place the grid, on training entries, as the supervised baseline's label
+   does); 5-fold out-of-fold predictions f_oof; the margin m of the ``margin`` grid whose
+   episodes (the probe, then exp(f_oof + m)) give the best ``select_best`` on those entries; the
+   final regressor fitted on all of them and pickled in ``cache_dir()/reader/``.
+
+The probe's information is what a learner may honestly use: nothing of it is in the reset view
+(``slider-chain leak`` measures that view), and the agent reads only observations. It is the
+supervised baseline of the same full view with one probing half-cycle before its swing; what it
+learns is the identification (the map from the probe's response to the amplitude), not the
+probe, whose size is an argument (measured on 2048 train entries, the out-of-fold R^2 of the
+label is 0.90-0.91 for probes of 2.5e-4 to 2e-3, against 0.95 from the reset view plus the true
+context).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import pickle
+import time
+
+import numpy as np
+
+from . import baselines as B
+from . import components, make_env, task_spec
+from .probe_policies import PROBE, ProbeReader, ProbeThenFixed, check_probe, features
+from .policy import ObservationDecoder
+
+__all__ = ["PROBE", "ProbeReader", "ProbeThenFixed", "features", "fit_reader", "probe_observations"]
+
+
+def probe_observations(task: str, bank: str, indices, probe: float) -> tuple[np.ndarray, np.ndarray]:
+    """(o_0, o_1) [S, dim] of bank entries: the reset view and the view after the probe."""
+    env = make_env(task)
+    try:
+        first = ProbeThenFixed(ObservationDecoder.from_env(env), probe, probe)   # the action the agents play
+        o0, o1 = [], []
+        for i in indices:
+            o, _ = env.reset(options={"bank": bank, "index": int(i)})
+            o0.append(o)
+            o1.append(env.step(first.predict(o)[0])[0])
+        return np.stack(o0), np.stack(o1)
+    finally:
+        env.close()
+
+
+def fit_reader(task: str, probe: float = PROBE, workers=None, use_cache: bool = True,
+               progress: bool = False) -> B.Search:
+    """The probe-and-read agent's regressor and margin on the first ``n_supervised`` train
+    entries (module docstring). ``best``: the policy spec {"policy": "probe-read", "path",
+    "probe", "margin", "digest"}; ``extra``: the out-of-fold R^2, the margin, the probe."""
+    import sklearn
+    from sklearn.model_selection import KFold, cross_val_predict
+
+    c = components(task)
+    if c.observer.mode != "full" or not task_spec(task).varies:
+        raise ValueError(f"the probe-and-read agent reads the tensions of a varying context: {task} is not a "
+                         "randomised task of the full view")
+    probe = check_probe(probe, c.action.two_amp_max)
+    g, t0, spec = B.grids_of(task), time.perf_counter(), task_spec(task)
+    idx = B.train_indices(task, g.n_supervised)
+    base = {"policy": "probe-fixed", "probe": probe}
+    ch = B.per_state_bound(task, "train", idx, workers, use_cache, progress, policy=base)
+    X = features(*probe_observations(task, "train", idx, probe))
+    y = np.log(np.array(ch["two_amp"]))
+    oof = cross_val_predict(B.gbm(), X, y, cv=KFold(5, shuffle=True, random_state=0))
+    margins = np.array(g.margin)
+    tab = B.amplitude_table(task, "train", idx, np.minimum(np.exp(oof)[:, None] * np.exp(margins)[None, :],
+                                                           c.action.two_amp_max),
+                            workers, use_cache, progress, "probe-and-read margin", base)
+    j = B.select_best(margins, tab["success"], tab["heat"])
+    d = B.cache_dir() / "reader"
+    d.mkdir(exist_ok=True)
+    key = B.cache_key("reader", spec.env_id, spec.kwargs, B.banks_of(task)["train"].fingerprint(idx), probe,
+                      hashlib.sha256(y.tobytes()).hexdigest(), hashlib.sha256(X.tobytes()).hexdigest(),
+                      sklearn.__version__)
+    path = d / f"{key}.pkl"
+    if not (use_cache and path.is_file()):
+        model = B.gbm().fit(X, y)
+        tmp = path.with_suffix(f".{os.getpid()}.tmp")
+        tmp.write_bytes(pickle.dumps(model))
+        os.replace(tmp, path)
+    best = {"policy": "probe-read", "path": str(path), "probe": probe, "margin": float(margins[j]),
+            "digest": B.file_digest(path)}
+    r2 = float(1.0 - np.mean((y - oof) ** 2) / np.var(y))
+    return B.Search("probe-read", task, "train", len(idx), margins.tolist(), tab["success"].mean(0).tolist(),
+                    tab["heat"].mean(0).tolist(), best, float(tab["success"][:, j].mean()),
+                    float(tab["heat"][:, j].mean()), time.perf_counter() - t0,
+                    {"oof_r2": r2, "margin": float(margins[j]), "probe": probe})
