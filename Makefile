@@ -126,19 +126,22 @@ agents-v1-imitate: setup
 	  --frame-stack 2 --norm-obs --n-states 512 --dagger 3 --label-steps 200 --epochs 100 --seed $$s --workers 2 \
 	  --out agents/models/random_position_v1_imitate_probe_s$$s || exit 1; done
 
-# SAC on the probe's response (agents/models/random_unjam_v1_sac_probe_s*, 3 seeds): every episode
-# starts with a forced probe of 2A = 5e-4 and the observation is the last two views
-# (agents/probe_first.py); the full view's tuned settings, 3e4 steps, then continued to 6e4 (its
-# curve still fell at 3e4; a resumed run re-seeds, so the two stages are what reproduces it).
-PROBE_RUN = runs/v1/random_unjam_v1_sac_probe_s$$s
+# SAC on the probe's response (agents/models/random_*_v1_sac_probe_s*, 3 seeds per task): every
+# episode starts with a forced probe of 2A = 5e-4 and the observation is the last two views
+# (agents/probe_first.py), with the task's v1 settings. Unjam: 3e4 steps, then continued to 6e4
+# (its curve still fell at 3e4; a resumed run re-seeds, so the two stages are what reproduces
+# it); position: 5e4 steps.
+PROBE_RUN = runs/v1/random_$${t}_v1_sac_probe_s$$s
 agents-v1-probe: setup
-	for s in 1 2 3; do for n in 30000 60000; do NUMBA_NUM_THREADS=1 $(VENV)/bin/slider-chain train --algo sac \
-	  --task random_unjam_v1 --probe 5e-4 --timesteps $$n --seed $$s --resume --checkpoint-freq 10000 \
-	  --eval-freq 10000 --numba-threads 1 --no-progress-bar --out $(PROBE_RUN) || exit 1; done; \
-	  mkdir -p agents/models/random_unjam_v1_sac_probe_s$$s/eval; \
-	  cp $(PROBE_RUN)/model.zip $(PROBE_RUN)/vecnormalize.pkl $(PROBE_RUN)/run.json $(PROBE_RUN)/run.30000.json \
-	     agents/models/random_unjam_v1_sac_probe_s$$s/; \
-	  cp $(PROBE_RUN)/eval/*.npz agents/models/random_unjam_v1_sac_probe_s$$s/eval/; done
+	for t in unjam position; do for s in 1 2 3; do \
+	  for n in $$(if [ $$t = unjam ]; then echo 30000 60000; else echo 50000; fi); do \
+	  NUMBA_NUM_THREADS=1 $(VENV)/bin/slider-chain train --algo sac --task random_$${t}_v1 --probe 5e-4 \
+	  --timesteps $$n --seed $$s --resume --checkpoint-freq 10000 --eval-freq 10000 --numba-threads 1 \
+	  --no-progress-bar --out $(PROBE_RUN) || exit 1; done; \
+	  mkdir -p agents/models/random_$${t}_v1_sac_probe_s$$s/eval; \
+	  cp $(PROBE_RUN)/model.zip $(PROBE_RUN)/vecnormalize.pkl $(PROBE_RUN)/run*.json \
+	     agents/models/random_$${t}_v1_sac_probe_s$$s/; \
+	  cp $(PROBE_RUN)/eval/*.npz agents/models/random_$${t}_v1_sac_probe_s$$s/eval/; done; done
 
 # The v1 tables (agents/results/random_*_v1_table.md): every baseline (the supervised one and the
 # ladder included), the model-based agent, the learned rows (3 seeds pooled), the bound and the
@@ -158,6 +161,7 @@ agents-v1-evaluate: setup
 	  --policy "imitation, BC (512 entries)=agents/models/random_position_v1_imitate_bc_s*/model.zip" \
 	  --policy "imitation, BC + DAgger (128 entries)=agents/models/random_position_v1_imitate_dagger_s*/model.zip" \
 	  --policy "imitation of the probing rule (2 frames)=agents/models/random_position_v1_imitate_probe_s*/model.zip" \
+	  --policy "SAC probe=agents/models/random_position_v1_sac_probe_s*/model.zip" \
 	  --policy identify --policy per-state --policy planner
 	$(VENV)/bin/slider-chain leak --task random_unjam --task random_unjam_v1 --task random_position_v1 \
 	  --amplitude random_unjam_v1 random_position_v1 \

@@ -9,7 +9,7 @@ small first swing asks the chain: every spring that does not slip shifts its ten
 stiffness l0, and the end sliders that slip hold the friction and the slope. The agent is
 
 1. **Probe**: the first half-cycle of an episode plays 2A = ``probe`` (default ``PROBE`` =
-   5e-4, far below every 2A* of the bank: heat 2.5e-4, nothing creeps).
+   5e-4, far below every 2A* of the bank: heat 2.5e-4).
 2. **Read**: 2A = exp(f(o_0, o_1) + m) from the second half-cycle on, kept for the rest of the
    episode (as the supervised baseline keeps its one amplitude); o_0, o_1 the observations at
    reset and after the probe, f a gradient-boosting regressor on the features (o_0, o_1,
@@ -26,9 +26,10 @@ The probe's information is what a learner may honestly use: nothing of it is in 
 (``slider-chain leak`` measures that view), and the agent reads only observations. It is the
 supervised baseline of the same full view with one probing half-cycle before its swing; what it
 learns is the identification (the map from the probe's response to the amplitude), not the
-probe, whose size is an argument (measured on 2048 train entries, the out-of-fold R^2 of the
-label is 0.90-0.91 for probes of 2.5e-4 to 2e-3, against 0.95 from the reset view plus the true
-context).
+probe, whose size is an argument. Measured on 2048 train entries: the out-of-fold R^2 of the
+fit's label is 0.91 (probe 5e-4); of the bare state's best amplitude, 0.90-0.91 for probes of
+2.5e-4 to 2e-3, against 0.38 from the reset view alone and 0.95 from the reset view plus the
+true context.
 """
 
 from __future__ import annotations

@@ -162,6 +162,8 @@ def test_random_position_v1_rows():
               (model("random_position_v1_sac_full_s1"), "agents/models/random_position_v1_sac_full_s*/model.zip", 0, False),
               (model("random_position_v1_imitate_probe_s2"),
                "agents/models/random_position_v1_imitate_probe_s*/model.zip", 1, False),
+              (model("random_position_v1_sac_probe_s3"), "agents/models/random_position_v1_sac_probe_s*/model.zip", 2,
+               False),
               # the identifying planner's fit runs in LAPACK (scipy), whose last bits are the CPU's
               ("identify", "identify", 0, False)],
           n_states=2, n_extrap=1)
