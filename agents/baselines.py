@@ -877,6 +877,23 @@ def gbm():
     return HistGradientBoostingRegressor(max_iter=300, learning_rate=0.05, random_state=0)
 
 
+def fitted_gbm(kind: str, X: np.ndarray, y: np.ndarray, use_cache: bool, *key_parts) -> Path:
+    """The pickle of ``gbm()`` fitted on (X, y) in ``cache_dir()/<kind>/``, named by
+    ``cache_key(kind, *key_parts)``: fitted and written atomically unless cached (and
+    ``use_cache``)."""
+    import pickle
+
+    d = cache_dir() / kind
+    d.mkdir(exist_ok=True)
+    path = d / f"{cache_key(kind, *key_parts)}.pkl"
+    if not (use_cache and path.is_file()):
+        model = gbm().fit(X, y)
+        tmp = path.with_suffix(f".{os.getpid()}.tmp")
+        tmp.write_bytes(pickle.dumps(model))
+        os.replace(tmp, path)
+    return path
+
+
 def fit_supervised(task: str, workers=None, use_cache: bool = True, progress: bool = False) -> Search:
     """The "read the chain" baseline's regressor and margin: on the first ``n_supervised`` train
     entries, the log of each state's per-state best amplitude (``per_state_bound``) regressed on
@@ -885,8 +902,6 @@ def fit_supervised(task: str, workers=None, use_cache: bool = True, progress: bo
     2A = exp(f_oof + m) give the best ``select_best`` on those entries; the final regressor fitted
     on all of them and pickled in ``cache_dir()/supervised/``. ``best``: the policy spec
     {"policy": "supervised", "path", "margin", "digest"}; ``extra``: the out-of-fold R^2."""
-    import pickle
-
     import sklearn
     from sklearn.model_selection import KFold, cross_val_predict
 
@@ -901,16 +916,9 @@ def fit_supervised(task: str, workers=None, use_cache: bool = True, progress: bo
     tab = amplitude_table(task, "train", idx, np.minimum(np.exp(oof)[:, None] * np.exp(margins)[None, :], tam),
                           workers, use_cache, progress, "supervised margin")
     j = select_best(margins, tab["success"], tab["heat"])
-    d = cache_dir() / "supervised"
-    d.mkdir(exist_ok=True)
-    key = cache_key("supervised", spec.env_id, spec.kwargs, banks_of(task)["train"].fingerprint(idx),
-                    hashlib.sha256(y.tobytes()).hexdigest(), sklearn.__version__)
-    path = d / f"{key}.pkl"
-    if not (use_cache and path.is_file()):
-        model = gbm().fit(X, y)
-        tmp = path.with_suffix(f".{os.getpid()}.tmp")
-        tmp.write_bytes(pickle.dumps(model))
-        os.replace(tmp, path)
+    path = fitted_gbm("supervised", X, y, use_cache, spec.env_id, spec.kwargs,
+                      banks_of(task)["train"].fingerprint(idx), hashlib.sha256(y.tobytes()).hexdigest(),
+                      sklearn.__version__)
     best = {"policy": "supervised", "path": str(path), "margin": float(margins[j]), "digest": file_digest(path)}
     r2 = float(1.0 - np.mean((y - oof) ** 2) / np.var(y))
     return Search("supervised", task, "train", len(idx), margins.tolist(), tab["success"].mean(0).tolist(),

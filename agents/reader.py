@@ -6,7 +6,7 @@ With the context hidden, the full view at reset (the settled chain's tensions) t
 little of the unjamming amplitude (the supervised baseline's out-of-fold R^2 is ~0.4 on v1). A
 small first swing asks the chain: every spring that does not slip shifts its tension by
 -l0 d theta (u_{n+1} - u_n = T_n + l0 theta), so the view after the probe holds the spring
-stiffness l0, and the end sliders that slip hold the friction and the slope. The agent is
+stiffness l0 (and the end sliders that slip respond to the friction and the slope). The agent is
 
 1. **Probe**: the first half-cycle of an episode plays 2A = ``probe`` (default ``PROBE`` =
    5e-4, far below every 2A* of the bank: heat 2.5e-4).
@@ -35,8 +35,6 @@ true context.
 from __future__ import annotations
 
 import hashlib
-import os
-import pickle
 import time
 
 import numpy as np
@@ -89,17 +87,9 @@ def fit_reader(task: str, probe: float = PROBE, workers=None, use_cache: bool = 
                                                            c.action.two_amp_max),
                             workers, use_cache, progress, "probe-and-read margin", base)
     j = B.select_best(margins, tab["success"], tab["heat"])
-    d = B.cache_dir() / "reader"
-    d.mkdir(exist_ok=True)
-    key = B.cache_key("reader", spec.env_id, spec.kwargs, B.banks_of(task)["train"].fingerprint(idx), probe,
-                      hashlib.sha256(y.tobytes()).hexdigest(), hashlib.sha256(X.tobytes()).hexdigest(),
-                      sklearn.__version__)
-    path = d / f"{key}.pkl"
-    if not (use_cache and path.is_file()):
-        model = B.gbm().fit(X, y)
-        tmp = path.with_suffix(f".{os.getpid()}.tmp")
-        tmp.write_bytes(pickle.dumps(model))
-        os.replace(tmp, path)
+    path = B.fitted_gbm("reader", X, y, use_cache, spec.env_id, spec.kwargs, B.banks_of(task)["train"].fingerprint(idx),
+                        probe, hashlib.sha256(y.tobytes()).hexdigest(), hashlib.sha256(X.tobytes()).hexdigest(),
+                        sklearn.__version__)
     best = {"policy": "probe-read", "path": str(path), "probe": probe, "margin": float(margins[j]),
             "digest": B.file_digest(path)}
     r2 = float(1.0 - np.mean((y - oof) ** 2) / np.var(y))
