@@ -5,6 +5,7 @@ observation, from the env's observation layout and context space)."""
 from __future__ import annotations
 
 import hashlib
+import math
 from pathlib import Path
 
 import numpy as np
@@ -130,6 +131,13 @@ class BaselinePolicy:
         ta = np.clip(np.asarray(ta, dtype=np.float64).reshape(-1), 0.0, self.two_amp_max)
         a = np.clip(2.0 * ta / self.two_amp_max - 1.0, -1.0, 1.0).astype(np.float32).reshape(-1, 1)
         return (a[0] if single else a), state
+
+
+def positive(name: str, v, lo: float = 0.0) -> float:
+    """A real number > ``lo`` (``ValueError`` naming ``name`` otherwise)."""
+    if isinstance(v, bool) or not isinstance(v, (int, float, np.floating)) or not (math.isfinite(v) and v > lo):
+        raise ValueError(f"{name} must be a real number > {lo:g}, got {v!r}")
+    return float(v)
 
 
 def row_state(state, episode_start, K: int, width: int) -> tuple[np.ndarray, np.ndarray]:

@@ -24,12 +24,9 @@ import numpy as np
 from gymnasium import spaces
 from stable_baselines3.common.vec_env import VecEnvWrapper
 
+from slider_env.envs.actions import action_for_two_amp
+
 from .probe_policies import check_probe
-
-
-def probe_action(probe: float, two_amp_max: float) -> np.float32:
-    """The action of the probe, as ``BaselinePolicy.predict`` encodes a 2A: 2 x 2A / 2A_max - 1."""
-    return np.float32(np.clip(2.0 * probe / two_amp_max - 1.0, -1.0, 1.0))
 
 
 def _pair(prev: np.ndarray, obs: np.ndarray) -> np.ndarray:
@@ -42,7 +39,7 @@ class ProbeFirstVecEnv(VecEnvWrapper):
 
     def __init__(self, venv, probe: float, two_amp_max: float):
         self.probe = check_probe(probe, two_amp_max)
-        self.action_value = probe_action(self.probe, two_amp_max)
+        self.action_value = action_for_two_amp(self.probe, two_amp_max)[0]
         box = venv.observation_space
         space = spaces.Box(np.concatenate([box.low, box.low]), np.concatenate([box.high, box.high]),
                            dtype=np.float32)
@@ -81,7 +78,7 @@ class ProbeFirstPolicy:
         self.model, self.vecnormalize, self.path = model, vecnormalize, path
         self.name = type(model).__name__.lower()
         self.probe = check_probe(probe, two_amp_max)
-        self.action_value = probe_action(self.probe, two_amp_max)
+        self.action_value = action_for_two_amp(self.probe, two_amp_max)[0]
 
     def predict(self, obs, state=None, episode_start=None, deterministic: bool = True):
         o = np.asarray(obs, dtype=np.float32)

@@ -9,7 +9,7 @@ import pickle
 
 import numpy as np
 
-from .policy import BaselinePolicy, ObservationDecoder, file_digest, one_thread, row_state
+from .policy import BaselinePolicy, ObservationDecoder, file_digest, one_thread, positive, row_state
 
 #: The probe's 2A (the first half-cycle of every episode).
 PROBE = 5e-4
@@ -21,12 +21,6 @@ def check_probe(probe, two_amp_max: float) -> float:
             math.isfinite(probe) and 0.0 < probe <= two_amp_max):
         raise ValueError(f"probe must satisfy 0 < probe <= two_amp_max = {two_amp_max}, got {probe!r}")
     return float(probe)
-
-
-def _positive_two_amp(v) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0.0):
-        raise ValueError(f"two_amp must be a finite number > 0, got {v!r}")
-    return float(v)
 
 
 def features(o0: np.ndarray, o1: np.ndarray) -> np.ndarray:
@@ -45,7 +39,7 @@ class ProbeThenFixed(BaselinePolicy):
     def __init__(self, decoder: ObservationDecoder, probe: float, two_amp: float):
         super().__init__(decoder.two_amp_max)
         self.probe = check_probe(probe, self.two_amp_max)
-        self.two_amp = _positive_two_amp(two_amp)
+        self.two_amp = positive("two_amp", two_amp)
 
     def two_amps(self, obs, state, episode_start):
         st, starts = row_state(state, episode_start, obs.shape[0], 1)

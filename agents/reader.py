@@ -65,10 +65,10 @@ def probe_observations(task: str, bank: str, indices, probe: float) -> tuple[np.
 def fit_reader(task: str, probe: float = PROBE, workers=None, use_cache: bool = True,
                progress: bool = False) -> B.Search:
     """The probe-and-read agent's regressor and margin on the first ``n_supervised`` train
-    entries (module docstring). ``best``: the policy spec {"policy": "probe-read", "path",
-    "probe", "margin", "digest"}; ``extra``: the out-of-fold R^2, the margin, the probe."""
+    entries (module docstring; ``baselines.fit_with_margin``). ``best``: the policy spec
+    {"policy": "probe-read", "path", "probe", "margin", "digest"}; ``extra``: the out-of-fold
+    R^2, the margin, the probe."""
     import sklearn
-    from sklearn.model_selection import KFold, cross_val_predict
 
     c = components(task)
     if c.observer.mode != "full" or not task_spec(task).varies:
@@ -81,19 +81,8 @@ def fit_reader(task: str, probe: float = PROBE, workers=None, use_cache: bool = 
     ch = B.per_state_bound(task, "train", idx, workers, use_cache, progress, policy=base)
     X = features(*probe_observations(task, "train", idx, probe))
     y = np.log(np.array(ch["two_amp"]))
-    oof = cross_val_predict(B.gbm(), X, y, cv=KFold(5, shuffle=True, random_state=0))
-    margins = np.array(g.margin)
-    tab = B.amplitude_table(task, "train", idx, np.minimum(np.exp(oof)[:, None] * np.exp(margins)[None, :],
-                                                           c.action.two_amp_max),
-                            workers, use_cache, progress, "probe-and-read margin", base)
-    j = B.select_best(margins, tab["success"], tab["heat"])
-    path = B.fitted_gbm("reader", X, y, use_cache, spec.env_id, spec.kwargs, B.banks_of(task)["train"].fingerprint(idx),
-                        probe, hashlib.sha256(y.tobytes()).hexdigest(), hashlib.sha256(X.tobytes()).hexdigest(),
-                        sklearn.__version__)
-    best = {"policy": "probe-read", "path": str(path), "probe": probe, "margin": float(margins[j]),
-            "digest": B.file_digest(path)}
-    r2 = float(1.0 - np.mean((y - oof) ** 2) / np.var(y))
-    return B.Search("probe-read", task, "train", len(idx), margins.tolist(), tab["success"].mean(0).tolist(),
-                    tab["heat"].mean(0).tolist(), best, float(tab["success"][:, j].mean()),
-                    float(tab["heat"][:, j].mean()), time.perf_counter() - t0,
-                    {"oof_r2": r2, "margin": float(margins[j]), "probe": probe})
+    key = (spec.env_id, spec.kwargs, B.banks_of(task)["train"].fingerprint(idx), probe,
+           hashlib.sha256(y.tobytes()).hexdigest(), hashlib.sha256(X.tobytes()).hexdigest(), sklearn.__version__)
+    return B.fit_with_margin("probe-read", "reader", task, idx, X, y, key, t0, base=base, label="probe-and-read margin",
+                             spec_extra={"probe": probe}, extra={"probe": probe}, workers=workers,
+                             use_cache=use_cache, progress=progress)

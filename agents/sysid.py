@@ -70,6 +70,7 @@ from slider_env.physics.forces import max_abs_rest_force
 
 from .planner import SimulatorPlanner
 from .policy import BaselinePolicy, ObservationDecoder
+from .probe_policies import check_probe
 
 __all__ = ["ContextFit", "IdentifyingPlanner", "PROBE", "ROBUST"]
 
@@ -273,9 +274,7 @@ class IdentifyingPlanner(BaselinePolicy):
         if not (math.isfinite(robust_span) and robust_span > 0):
             raise ValueError(f"robust_span must be a finite number > 0, got {robust_span!r}")
         self.robust, self.robust_span = robust, float(robust_span)
-        if not (math.isfinite(probe) and 0.0 < probe <= two_amp_max):
-            raise ValueError(f"probe must satisfy 0 < probe <= two_amp_max = {two_amp_max}, got {probe!r}")
-        self.probe = float(probe)
+        self.probe = check_probe(probe, two_amp_max)
         self.planner = SimulatorPlanner(two_amp_max, scan=scan, fine=fine, margin=margin)
         self.fit_kw = {"grid": int(grid), "starts": int(starts), "fit_tol": float(fit_tol)}
         self.dec = self.fit = None
