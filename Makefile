@@ -10,12 +10,13 @@ OUT    ?= demo_out
 setup: $(STAMP)
 
 # torch first, pinned, so that no dependency pulls a multi-GB CUDA build; then the project
-# with every extra (and rl-zoo3, whose test runs it as a client), all versions pinned by constraints.txt.
+# with every extra ("all" includes zoo: rl-zoo3, whose test runs it as a client), all versions pinned
+# by constraints.txt: the README's install, command for command.
 $(STAMP): pyproject.toml constraints.txt
 	python3 -m venv $(VENV)
 	$(PIP) install -q --upgrade pip
 	$(PIP) install -q torch==2.13.0
-	$(PIP) install -q -c constraints.txt -e ".[all,zoo]"
+	$(PIP) install -q -c constraints.txt -e ".[all]"
 	touch $(STAMP)
 
 # The main job: a quick reproduction of the paper (figures + REPRODUCTION.md) and a short
@@ -48,7 +49,7 @@ reproduce-report: setup
 
 # The committed agents: 3 seeds x {PPO, SAC} x {unjam, position} with the budgets of
 # agents/hyperparams/*.yml (one core each; ~3.5 h in total on this machine), then the models
-# (model.zip, vecnormalize.pkl, run.json, eval/) are copied to agents/models/. --force: a run
+# (model.zip, vecnormalize.json, run.json, eval/) are copied to agents/models/. --force: a run
 # directory left by an earlier invocation is trained again from scratch.
 SEEDS ?= 1 2 3
 agents-train: setup
@@ -57,7 +58,7 @@ agents-train: setup
 	    --out runs/$${algo}_$${task}_s$$s --eval-freq $$([ $$task = unjam ] && echo 5000 || echo 10000) \
 	    --no-progress-bar --force || exit 1; \
 	  mkdir -p agents/models/$${algo}_$${task}_s$$s/eval; \
-	  cp runs/$${algo}_$${task}_s$$s/model.zip runs/$${algo}_$${task}_s$$s/vecnormalize.pkl \
+	  cp runs/$${algo}_$${task}_s$$s/model.zip runs/$${algo}_$${task}_s$$s/vecnormalize.json \
 	     runs/$${algo}_$${task}_s$$s/run.json agents/models/$${algo}_$${task}_s$$s/; \
 	  cp runs/$${algo}_$${task}_s$$s/eval/*.npz agents/models/$${algo}_$${task}_s$$s/eval/; \
 	done; done; done
@@ -66,11 +67,11 @@ agents-train: setup
 # (the only target that writes agents/results: evaluate writes to ./slider-chain-out by default);
 # the searches and episodes run on two processes and are cached per state; then the learning curves.
 agents-evaluate: setup
-	NUMBA_NUM_THREADS=1 $(VENV)/bin/slider-chain evaluate --task unjam --out agents/results --workers 2 \
+	NUMBA_NUM_THREADS=1 $(VENV)/bin/slider-chain evaluate --task unjam --out agents/results --rows-dir slider_env/benchmark/reference/SliderChain-v0 --workers 2 \
 	  --policy best-fixed --policy eq11 --policy tension \
 	  --policy "PPO=agents/models/ppo_unjam_s*/model.zip" --policy "SAC=agents/models/sac_unjam_s*/model.zip" \
 	  --policy per-state
-	NUMBA_NUM_THREADS=1 $(VENV)/bin/slider-chain evaluate --task position --out agents/results --workers 2 \
+	NUMBA_NUM_THREADS=1 $(VENV)/bin/slider-chain evaluate --task position --out agents/results --rows-dir slider_env/benchmark/reference/SliderChainPosition-v0 --workers 2 \
 	  --policy best-fixed --policy best-fixed:0.15 --policy eq11 --policy tension \
 	  --policy "PPO=agents/models/ppo_position_s*/model.zip" --policy "SAC=agents/models/sac_position_s*/model.zip" \
 	  --policy per-state --reference best-fixed:0.15
@@ -91,7 +92,7 @@ agents-random-train: setup
 # The tables of agents/results/random_*_table.md (and the README): every baseline, ceiling and
 # learned policy on eval entries 0-383 and the 512 extrapolation entries; then the learning curves.
 agents-random-evaluate: setup
-	NUMBA_NUM_THREADS=1 $(VENV)/bin/slider-chain evaluate --task random_unjam --out agents/results --workers 2 \
+	NUMBA_NUM_THREADS=1 $(VENV)/bin/slider-chain evaluate --task random_unjam --out agents/results --rows-dir slider_env/benchmark/reference/SliderChainRandom-v0 --workers 2 \
 	  --policy best-fixed --policy oracle --policy eq11 --policy probe --policy start-theta \
 	  --policy "PPO full=agents/models/random_unjam_ppo_full_s*/model.zip" \
 	  --policy "SAC full=agents/models/random_unjam_sac_full_s*/model.zip" \
@@ -100,7 +101,7 @@ agents-random-evaluate: setup
 	  --policy "SAC partial=agents/models/random_unjam_sac_partial_s*/model.zip" \
 	  --policy "SAC full, 512 pairs=agents/models/random_unjam_sac_full_pairs512_s*/model.zip" \
 	  --policy per-state --policy planner
-	NUMBA_NUM_THREADS=1 $(VENV)/bin/slider-chain evaluate --task random_position --out agents/results --workers 2 \
+	NUMBA_NUM_THREADS=1 $(VENV)/bin/slider-chain evaluate --task random_position --out agents/results --rows-dir slider_env/benchmark/reference/SliderChainRandomPosition-v0 --workers 2 \
 	  --policy best-fixed --policy best-fixed:0.15 --policy oracle --policy eq11 --policy probe --policy start-theta \
 	  --policy "PPO full=agents/models/random_position_ppo_full_s*/model.zip" \
 	  --policy "SAC full=agents/models/random_position_sac_full_s*/model.zip" \
@@ -139,7 +140,7 @@ agents-v1-probe: setup
 	  --timesteps $$n --seed $$s --resume --checkpoint-freq 10000 --eval-freq 10000 --numba-threads 1 \
 	  --no-progress-bar --out $(PROBE_RUN) || exit 1; done; \
 	  mkdir -p agents/models/random_$${t}_v1_sac_probe_s$$s/eval; \
-	  cp $(PROBE_RUN)/model.zip $(PROBE_RUN)/vecnormalize.pkl $(PROBE_RUN)/run*.json \
+	  cp $(PROBE_RUN)/model.zip $(PROBE_RUN)/vecnormalize.json $(PROBE_RUN)/run*.json \
 	     agents/models/random_$${t}_v1_sac_probe_s$$s/; \
 	  cp $(PROBE_RUN)/eval/*.npz agents/models/random_$${t}_v1_sac_probe_s$$s/eval/; done; done
 
@@ -148,14 +149,14 @@ agents-v1-probe: setup
 # ceiling, each (state, policy) at 3 replicas with perturbed actions; the leak report; the curves.
 # Position: the first 128 extrapolation entries, to keep the table within a few core-hours.
 agents-v1-evaluate: setup
-	NUMBA_NUM_THREADS=1 $(VENV)/bin/slider-chain evaluate --task random_unjam_v1 --out agents/results --workers 2 --replicas 3 \
+	NUMBA_NUM_THREADS=1 $(VENV)/bin/slider-chain evaluate --task random_unjam_v1 --out agents/results --rows-dir slider_env/benchmark/reference/SliderChainRandom-v1 --workers 2 --replicas 3 \
 	  --policy best-fixed --policy oracle --policy eq11 --policy probe --policy ladder --policy supervised --policy model \
 	  --policy "SAC full=agents/models/random_unjam_v1_sac_full_s*/model.zip" \
 	  --policy "PPO partial=agents/models/random_unjam_v1_ppo_partial_s*/model.zip" \
 	  --policy "SAC partial=agents/models/random_unjam_v1_sac_partial_s*/model.zip" \
 	  --policy probe-read --policy "SAC probe=agents/models/random_unjam_v1_sac_probe_s*/model.zip" \
 	  --policy identify --policy per-state --policy planner
-	NUMBA_NUM_THREADS=1 $(VENV)/bin/slider-chain evaluate --task random_position_v1 --out agents/results --workers 2 --replicas 3 \
+	NUMBA_NUM_THREADS=1 $(VENV)/bin/slider-chain evaluate --task random_position_v1 --out agents/results --rows-dir slider_env/benchmark/reference/SliderChainRandomPosition-v1 --workers 2 --replicas 3 \
 	  --n-extrap 128 --policy best-fixed --policy oracle --policy eq11 --policy probe --policy supervised \
 	  --policy model --policy "SAC full=agents/models/random_position_v1_sac_full_s*/model.zip" \
 	  --policy "imitation, BC (512 entries)=agents/models/random_position_v1_imitate_bc_s*/model.zip" \

@@ -1,4 +1,5 @@
 site_name: slider-chain
+site_url: https://slider-chain.github.io/slider-chain/
 site_description: >-
   Event-driven simulator of a frictional slider chain on an incline under cyclic thermal
   dilation, with Gymnasium environments and stable-baselines3 agents.
@@ -10,11 +11,11 @@ strict: true
 # docs/hooks.py generates, at every build: the API reference (one page per public module of
 # slider_env and slider_chain_agents, and its nav section, appended below), the architecture
 # table (from tests/test_architecture.py's LAYERS), the constructor arguments of each env id
-# (from slider_env/envs/registration.py), the store format (store.py's module docstring), the
-# reproduction report pages (from examples/reproduction*/) and the copies of every figure of
-# agents/results/ and examples/reproduction*/. A missing source file becomes one line on its
-# page. Nothing is written into the repository. `make docs` builds into site/ (git-ignored);
-# tests/test_docs.py builds into a temporary directory.
+# (from slider_env/envs/registration.py), the store format (the module docstrings of
+# slider_env/sweep/store/), the reproduction report pages (from examples/reproduction*/) and the
+# copies of every figure of agents/results/ and examples/reproduction*/. A missing source file
+# becomes one line on its page. Nothing is written into the repository. `make docs` builds into
+# site/ (git-ignored); tests/test_docs.py builds into a temporary directory.
 hooks:
   - docs/hooks.py
 
@@ -127,6 +128,9 @@ nav:
       - SliderChainRandom-v1: envs/SliderChainRandom-v1.md
       - SliderChainRandomPosition-v1: envs/SliderChainRandomPosition-v1.md
       - Randomised chains: envs/randomised.md
+  - Benchmark:
+      - benchmark/index.md
+      - Leaderboard: benchmark/leaderboard.md
   - Sweeps and the store: store.md
   - Reproduction of the paper:
       - reproduction/index.md

@@ -18,7 +18,7 @@ from slider_env.checks import check_int, check_output_dir, check_seed
 from slider_env.cli import main as slider_main
 from slider_env.envs.slider_chain import ENV_KWARGS
 
-from . import TASKS, config, task_spec
+from . import TASKS, config, registry, task_spec
 from .demo import register as register_demo
 from .grid import register as register_grid
 
@@ -101,19 +101,25 @@ def _cmd_evaluate(a) -> int:
         check_policy_spec(a.reference, a.task, "--reference")
     if a.out:
         check_output_dir("--out", a.out)
+    if a.rows_dir:
+        if not a.out:
+            raise ValueError("--rows-dir needs --out (the result that names the rows)")
+        check_output_dir("--rows-dir", a.rows_dir)
     res = evaluate(a.task, a.policy, out=a.out or None, n_states=a.n_states, n_extrap=a.n_extrap,
                    reference=a.reference, trace_index=a.trace_index, use_cache=not a.no_cache, progress=not a.quiet,
-                   plots=not a.no_plots, n_boot=a.n_boot, workers=a.workers, replicas=a.replicas)
+                   plots=not a.no_plots, n_boot=a.n_boot, workers=a.workers, replicas=a.replicas,
+                   rows_dir=a.rows_dir)
     print(res["table_markdown"])
     if a.out:
-        print(f"\nwrote {a.out}/{a.task}_eval.json.gz, {a.task}_table.md"
-              + ("" if a.no_plots else f", {a.task}_heat.png, {a.task}_traces.png"))
+        rows = a.rows_dir or f"{a.out}/{a.task}_rows"
+        print(f"\nwrote {a.out}/{a.task}_eval.json, {a.task}_table.md"
+              + ("" if a.no_plots else f", {a.task}_heat.png, {a.task}_traces.png") + f"; the rows' outcomes in {rows}/")
     return 0
 
 
 def _curves(a) -> int:
     from .evaluate import plot_learning_curves
-    from .train import learning_curves
+    from .sb3_policy import learning_curves
 
     curves = learning_curves(sorted({d for pat in a.curves for d in glob.glob(pat)}))
     if not curves:
@@ -141,11 +147,8 @@ def register_evaluate(sub) -> None:
                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--task", default="unjam", choices=tuple(TASKS))
     p.add_argument("--policy", action="append", default=[],
-                   help="fixed:<2A> | best-fixed[:<tol>] | oracle[:<c>] | eq11[:<safety>] | "
-                        "tension[:<gain>:<safety>] | probe[:<first>:<safety>[:<growth>]] | start-theta[:<k>:<safety>] | "
-                        "ladder[:<first>:<growth>] | supervised | model | identify[:<probe>] | probe-read[:<probe>] | "
-                        "per-state | planner | PATH.zip "
-                        "(a glob pools seeds); LABEL=SPEC sets the label; repeatable")
+                   help=registry.grammar_help() + "; LABEL=SPEC sets the label; repeatable (the kinds: the docs' "
+                        "policy table, agents/kinds.py)")
     p.add_argument("--out", default=config.OUT_ROOT, help="directory of the table, JSON and plots ('' for none)")
     p.add_argument("--n-states", type=int, default=None,
                    help="first n eval entries (default: all; a varying context: 384)")
@@ -157,6 +160,9 @@ def register_evaluate(sub) -> None:
     p.add_argument("--reference", default=None,
                    help="spec of the reference row of the Δ column (default: best-fixed if evaluated, else the first)")
     p.add_argument("--n-boot", type=int, default=10_000, help="bootstrap resamples")
+    p.add_argument("--rows-dir", default=None,
+                   help="folder of the rows' per-state outcomes (default OUT/<task>_rows; the committed tables: "
+                        "slider_env/benchmark/reference/<env id>)")
     p.add_argument("--replicas", type=int, default=1,
                    help="run every (state, policy) also at replicas - 1 perturbed-action replicas (statistics on the "
                         "per-state means: tables that reproduce on another machine within their CIs)")
@@ -307,7 +313,24 @@ def register_imitate(sub) -> None:
     p.set_defaults(func=cmd)
 
 
-REGISTRARS = (register_train, register_evaluate, register_grid, register_tune, register_leak, register_model,
+def register_score(sub) -> None:
+    """``score`` (``slider_env.benchmark.cli``) with the agents' loader of SB3 run directories."""
+    from slider_env.benchmark.cli import register
+
+    def load_model(path: str, env_id: str):
+        from pathlib import Path
+
+        from .sb3_policy import load_sb3_policy, run_summary
+
+        task = next((t for t, i in TASKS.items() if i == env_id), None)
+        model = str(Path(path) / "model.zip") if Path(path).is_dir() else path
+        kw = {k: v for k, v in run_summary(model).get("env_kwargs", {}).items() if k != "bank_file"}
+        return load_sb3_policy(model, task), kw
+
+    register(sub, load_model=load_model)
+
+
+REGISTRARS = (register_train, register_evaluate, register_score, register_grid, register_tune, register_leak, register_model,
               register_imitate, register_demo)
 
 

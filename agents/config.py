@@ -4,12 +4,18 @@ run directory keeps of what it holds (no SB3 import: the command line's parser u
 * ``Args``: the arguments of ``train.train`` (and of ``slider-chain train``: ``add_arguments``,
   ``args_from_namespace``; each field's docstring is its flag's help).
 * Hyperparameters: ``agents/hyperparams/<algo>_<task>[_partial].yml`` (rl-baselines3-zoo style:
-  one top-level key, the env id, holding a mapping: ``n_envs``, ``n_timesteps``, ``policy``,
-  ``normalize``, ``policy_kwargs``, ``env_kwargs`` and the algorithm's keyword arguments);
-  ``load_hyperparams`` refuses a file that is not YAML or whose section is not a mapping, and
-  ``check_overrides`` a ``--set`` of an unknown key or a value of the wrong kind (one-line
-  ``ValueError``). Values the algorithm's constructor refuses are caught by ``train`` when it
-  builds the model, before anything is written.
+  a mapping of env ids to sections, each a mapping: ``n_envs``, ``n_timesteps``, ``policy``,
+  ``normalize``, ``policy_kwargs``, ``env_kwargs`` and the algorithm's keyword arguments).
+  ``load_hyperparams`` reads the section of the env id being trained (a file without one is
+  refused, whatever its other sections). The files are parsed, never evaluated: an expression
+  string (``"dict(net_arch=[64, 64], activation_fn=nn.Tanh)"``) is read by ``parse_literal``
+  (numbers, strings, booleans, None, lists, tuples, ``{...}`` and ``dict(k=v, ...)`` of them, and
+  ``nn.<name>`` for the activations of ``ACTIVATIONS``), and ``check_hyperparams`` checks every
+  key of a section for its type and range (``HYPERPARAMS``: a closed list per algorithm; an
+  unknown key, VecNormalize argument, policy keyword or env kwarg is refused) before anything is
+  built; ``check_overrides`` does the same for ``--set``. Each is a one-line ``ValueError`` naming
+  the file or flag, the key and what was expected. Values the algorithm's constructor refuses
+  beyond these are caught by ``train`` when it builds the model, before anything is written.
 * The run record (``run_record``): algo, task, env id, observation, seed, the resolved env kwargs
   and hyperparameters (without the budget ``n_timesteps``). ``train`` writes it to
   ``<out>/config.json`` before training and into ``run.json``; ``check_run_dir`` compares a
@@ -22,26 +28,42 @@ run directory keeps of what it holds (no SB3 import: the command line's parser u
 from __future__ import annotations
 
 import argparse
+import ast
 import json
 import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 
+
 from . import TASKS
+from .hyperparams import (  # noqa: F401
+    ACTIVATIONS,
+    ALGOS,
+    RUN_KEYS,
+    FILE_ENV_KWARGS,
+    HYPERPARAMS,
+    MAX_EXPRESSION,
+    NORMALIZE_KEYS,
+    POLICIES,
+    POLICY_KWARGS,
+    RUN_CHECKS,
+    Activation,
+    check_env_kwargs,
+    check_hyperparams,
+    check_normalize,
+    check_policy_kwargs,
+    parse_literal,
+)
 
 HYPERPARAMS_DIR = Path(__file__).resolve().parent / "hyperparams"
-#: "ppo_lstm" is sb3-contrib's RecurrentPPO (the rl-baselines3-zoo name).
-ALGOS = ("ppo", "sac", "ppo_lstm")
-#: Keys of a hyperparameter section that are run settings, not algorithm arguments.
-RUN_KEYS = ("n_envs", "n_timesteps", "policy", "normalize", "env_kwargs")
 #: First eval entry of the monitoring evaluations (learning curves, tuning) of a task whose
 #: context varies: the reported held-out entries are 0-383, so monitoring never sees them.
 EVAL_START_VARYING = 384
 #: Default parent of the output directories (under the current directory).
 OUT_ROOT = "slider-chain-out"
 #: What a run writes in its directory (``clear_run_dir`` removes these).
-RUN_FILES = ("config.json", "run.json", "model.zip", "vecnormalize.pkl", "resume", "resume.old", "resume.tmp",
-             "checkpoints", "eval", "best", "tb")
+RUN_FILES = ("config.json", "run.json", "model.zip", "vecnormalize.json", "vecnormalize.pkl", "resume", "resume.old",
+             "resume.tmp", "checkpoints", "eval", "best", "tb")
 
 
 @dataclass
@@ -68,7 +90,7 @@ class Args:
     """2A of a probing half-cycle forced at the start of every episode, the observation then the
     last two views (agents/probe_first.py); None: the plain env"""
     out: str = f"{OUT_ROOT}/run"
-    """run directory: model.zip, vecnormalize.pkl, run.json, config.json, tb/, checkpoints/, eval/, best/"""
+    """run directory: model.zip, vecnormalize.json, run.json, config.json, tb/, checkpoints/, eval/, best/"""
     eval_freq: int = 10_000
     """evaluate on the eval bank every this many environment steps (0: never)"""
     eval_envs: int = 16
@@ -108,7 +130,9 @@ def hyperparams_path(algo: str, task: str, observation: str = "full") -> Path:
 
 
 def load_hyperparams(path: str | Path, env_id: str) -> dict:
-    """The env id's section of a zoo-style YAML file (a file with one section: whatever its key)."""
+    """The ``env_id`` section of a zoo-style YAML file, as read (``check_hyperparams`` checks it);
+    ``ValueError`` for a missing file, invalid YAML, no mapping, no section of that env id or a
+    section that is not a mapping."""
     import yaml
 
     p = Path(path)
@@ -116,16 +140,15 @@ def load_hyperparams(path: str | Path, env_id: str) -> dict:
         raise ValueError(f"no hyperparameter file {str(p)!r}")
     try:
         doc = yaml.safe_load(p.read_text()) or {}
-    except yaml.YAMLError as e:
+    except (yaml.YAMLError, UnicodeDecodeError) as e:
         raise ValueError(f"{p}: not valid YAML ({' '.join(str(e).split())})") from None
     if not isinstance(doc, dict):
         raise ValueError(f"{p}: expected a mapping of env ids to hyperparameters")
-    if env_id not in doc and len(doc) != 1:
-        raise ValueError(f"{p}: no section {env_id!r} (sections: {sorted(map(str, doc))})")
-    key = env_id if env_id in doc else next(iter(doc))
-    if not isinstance(doc[key], dict):
-        raise ValueError(f"{p}: section {key!r} must be a mapping of hyperparameters, got {doc[key]!r}")
-    return dict(doc[key])
+    if env_id not in doc:
+        raise ValueError(f"{p}: no section {env_id!r}, the env id being trained (sections: {sorted(map(str, doc))})")
+    if not isinstance(doc[env_id], dict):
+        raise ValueError(f"{p}: section {env_id!r} must be a mapping of hyperparameters, got {doc[env_id]!r}")
+    return dict(doc[env_id])
 
 
 # ---------------------------------------------------------------------------------- run records
@@ -140,15 +163,21 @@ def run_record(args: Args, env_id: str, env_kwargs: dict, hyperparams: dict) -> 
 
 
 def recorded(out: Path) -> dict | None:
-    """The record of a run directory: its config.json, else derived from its run.json, else None."""
+    """The record of a run directory: its config.json, else derived from its run.json, else None
+    (also for a file that is not a JSON object of the expected shape)."""
     for name in ("config.json", "run.json"):
         try:
             d = json.loads((out / name).read_text())
         except (OSError, ValueError):
             continue
+        if not isinstance(d, dict):
+            return None
         if name == "config.json":
             return d
         a = d.get("args", {})
+        if not isinstance(a, dict) or not isinstance(d.get("env_kwargs", {}), dict) or \
+                not isinstance(d.get("hyperparams", {}), dict):
+            return None
         return run_record(Args(algo=a.get("algo"), task=a.get("task"), observation=a.get("observation", "full"),
                                seed=a.get("seed")), d.get("env_id"), d.get("env_kwargs", {}), d.get("hyperparams", {}))
     return None
@@ -187,9 +216,10 @@ def latest_checkpoint(out: str | Path) -> Path | None:
 def is_complete(out: str | Path) -> bool:
     """True if ``<out>/run.json`` records a completed run."""
     try:
-        return bool(json.loads((Path(out) / "run.json").read_text()).get("completed"))
+        d = json.loads((Path(out) / "run.json").read_text())
     except (OSError, ValueError):
         return False
+    return isinstance(d, dict) and d.get("completed") is True
 
 
 def clear_run_dir(out) -> None:
@@ -204,7 +234,6 @@ def clear_run_dir(out) -> None:
 # ---------------------------------------------------------------------------------- command line
 def _doc(name: str) -> str:
     """The docstring of an ``Args`` field (the string literal after it in the source)."""
-    import ast
     import inspect
 
     body = ast.parse(inspect.getsource(Args)).body[0].body

@@ -16,7 +16,7 @@ resumable, on ``slider_env.parallel.parallel_map`` (local pool or Ray).
   workers die with the driver.
 * Learning curves every ``EVAL_FREQ`` steps on eval entries 384-511 (``EVAL_START``, 128
   episodes), never on the reported entries 0-383.
-* ``--models DIR`` copies each completed run's model.zip, vecnormalize.pkl, run.json and
+* ``--models DIR`` copies each completed run's model.zip, vecnormalize.json, run.json and
   eval/*.npz to ``DIR/<run name>/``.
 * ``<out>/grid.json``: every run's status, the sum of their wall times over all invocations (one
   core each: core-hours when nothing else shares the cores) and of their CPU times.
@@ -175,7 +175,7 @@ def copy_model(run_dir: str | Path, models_dir: str | Path) -> Path:
     """Copy a completed run's small files to ``models_dir/<run name>/``."""
     src, dst = Path(run_dir), Path(models_dir) / Path(run_dir).name
     (dst / "eval").mkdir(parents=True, exist_ok=True)
-    for f in ("model.zip", "vecnormalize.pkl", "run.json"):
+    for f in ("model.zip", "vecnormalize.json", "run.json"):
         shutil.copy2(src / f, dst / f)
     for f in (src / "eval").glob("*.npz"):
         shutil.copy2(f, dst / "eval" / f.name)

@@ -28,9 +28,10 @@ action (the Gaussian's mean) is fitted to the labels by mean squared error (Adam
 the data, minibatches of ``BATCH``; seeded). Its input: the last ``frame_stack`` observations,
 oldest first, zeros before an episode's first (``VecFrameStack``'s layout); with ``norm_obs``
 each observation standardised first by the mean and variance of the behaviour-cloning data
-(fixed from then on; a ``vecnormalize.pkl`` beside the model: the jump entry of a sub-critical
+(fixed from then on; a ``vecnormalize.json`` beside the model: the jump entry of a sub-critical
 half-cycle, ~1e-3, is what the probing rule reads, and needs it). Saved as ``model.zip`` with its
-``run.json`` (algo "ppo", the task, "frame_stack", the data's size, wall and CPU time):
+``run.json`` (algo "ppo", the task, "frame_stack", the data's size, wall and CPU time, the files'
+digests: ``model_dir``; written after each round too, so that the round's student loads):
 ``slider-chain evaluate --policy PATH/model.zip`` evaluates it like any trained model. The labels
 are computed on the local pool (``workers``) and not cached: a planner run costs its plans
 (``SimulatorPlanner``'s dense grids: ~1-3 s of simulation per plan); a rule's labels cost only
@@ -39,7 +40,6 @@ its episodes.
 
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 
@@ -49,8 +49,8 @@ from stable_baselines3 import PPO
 
 from slider_env.sb3 import SB3VecEnv
 
-from . import make_env, task_spec
-from . import baselines as B
+from . import make_env, planner, registry, rollouts, searches, task_spec
+from .model_dir import NORM_FILE, PICKLE_FILE, save_vecnormalize, write_manifest
 
 NET = [128, 128]
 #: Half-cycles of each student episode labelled in a DAgger round.
@@ -66,7 +66,7 @@ def expert_spec(task: str, expert: str, workers=None) -> dict | None:
     rule (``baselines.tune_rule``)."""
     if expert not in EXPERTS:
         raise ValueError(f"expert must be one of {EXPERTS}, got {expert!r}")
-    return None if expert == "planner" else B.tune_rule(task, expert, workers=workers).best
+    return None if expert == "planner" else searches.tune_rule(task, expert, workers=workers).best
 
 
 def _expert_chunk(item) -> list:
@@ -74,11 +74,11 @@ def _expert_chunk(item) -> list:
     the expert's action) for episodes from train entries; ``student`` None: the expert's own
     episodes, else a model path whose episodes the expert labels."""
     task, entries, student, spec, planner_kw, label_steps, k = item
-    from .train import load_sb3_policy
+    from .sb3_policy import load_sb3_policy
 
     env = make_env(task)
     follows = spec is not None     # a rule carries its state along the trajectory; the planner replans
-    expert = B.SimulatorPlanner(**planner_kw).bind(env) if spec is None else B.make_policy(spec, env, task)
+    expert = planner.SimulatorPlanner(**planner_kw).bind(env) if spec is None else registry.make_policy(spec, env, task)
     pol = None if student is None else load_sb3_policy(student, task, {}, frame_stack=k)
     out = []
     try:
@@ -112,12 +112,12 @@ def _labels(task, entries, student, workers, progress, desc, label_steps: int = 
     """(frames per label, labels [n]): ``_expert_chunk`` over the pool."""
     from slider_env.parallel import parallel_map
 
-    w = B.agent_workers(workers)
+    w = rollouts.agent_workers(workers)
     parts = [p for p in np.array_split(np.array(entries), max(1, min(len(entries), 8 * w))) if len(p)]
     # the expert's own episodes end by themselves (the planner's in 1-2 plans, a rule's by the
     # env's time limit); the cap applies to the student's
     steps = 10**9 if student is None else label_steps
-    items = [(task, p.tolist(), student, spec, B.grids_of(task).planner, steps, frame_stack) for p in parts]
+    items = [(task, p.tolist(), student, spec, searches.grids_of(task).planner, steps, frame_stack) for p in parts]
     res = parallel_map(_expert_chunk, items, workers=w, progress=progress, desc=desc, unit="chunk")
     pairs = [pr for r in res for pr in r]
     return [p[0] for p in pairs], np.array([p[1] for p in pairs], dtype=np.float32)
@@ -208,29 +208,34 @@ def imitate(task: str, out: str, n_states: int = 512, dagger: int = 2, seed: int
     rounds = [{"round": 0, "n_samples": int(len(y)), "loss": _fit(model, X, y, seed, epochs)}]
     log(f"  behaviour cloning: {len(y)} labels, loss {rounds[-1]['loss']:.2e}")
 
-    def save():
+    identity = {"args": {"algo": "ppo", "task": task, "observation": "full", "seed": seed}, "env_id": spec.env_id,
+                "env_kwargs": {}, "frame_stack": frame_stack}
+
+    def save(content: dict) -> dict:
+        """The student, its statistics and its manifest (``model_dir``)."""
         model.save(o / "model.zip")
+        files = {"model": o / "model.zip"}
         if vn is not None:
-            vn.save(str(o / "vecnormalize.pkl"))
+            save_vecnormalize(vn, o / NORM_FILE)
+            files["vecnormalize"] = o / NORM_FILE
         else:  # a directory's earlier run must not lend its statistics to this student
-            (o / "vecnormalize.pkl").unlink(missing_ok=True)
+            (o / NORM_FILE).unlink(missing_ok=True)
+        (o / PICKLE_FILE).unlink(missing_ok=True)
+        return write_manifest(o / "run.json", content, files, indent=1)
 
     for r in range(1, dagger + 1):
-        save()
+        save({**identity, "completed": False})
         Fr, yr = _labels(task, entries, str(o / "model.zip"), workers, progress,
                          f"imitate: DAgger round {r}, the student's episodes labelled ({task})", label_steps,
                          spec_e, frame_stack)
         X, y = np.concatenate([X, inputs(Fr, vn)]), np.concatenate([y, yr])
         rounds.append({"round": r, "n_samples": int(len(y)), "loss": _fit(model, X, y, seed + r, epochs)})
         log(f"  DAgger round {r}: {len(yr)} new labels, {len(y)} in all, loss {rounds[-1]['loss']:.2e}")
-    save()
-    run = {"args": {"algo": "ppo", "task": task, "observation": "full", "seed": seed}, "env_id": spec.env_id,
-           "env_kwargs": {}, "frame_stack": frame_stack,
-           "imitation": {"expert": expert, "expert_spec": spec_e, "n_states": n_states, "dagger": dagger,
-                         "label_steps": label_steps, "frame_stack": frame_stack, "norm_obs": norm_obs,
-                         "rounds": rounds, "net": NET, "epochs": epochs, "batch": BATCH, "lr": LR},
-           "wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0, "completed": True}
-    (o / "run.json").write_text(json.dumps(run, indent=1))
+    run = save({**identity,
+                "imitation": {"expert": expert, "expert_spec": spec_e, "n_states": n_states, "dagger": dagger,
+                              "label_steps": label_steps, "frame_stack": frame_stack, "norm_obs": norm_obs,
+                              "rounds": rounds, "net": NET, "epochs": epochs, "batch": BATCH, "lr": LR},
+                "wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0, "completed": True})
     venv.close()
     if vn is not None:
         vn.close()

@@ -20,8 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import TASKS, task_spec
-from . import baselines as B
+from . import TASKS, components, fits, rollouts, searches, task_spec
 
 VIEWS = ("partial", "full without tensions", "tensions", "full")
 TARGETS = ("two_amp_critical", "unjam_amplitude")
@@ -39,9 +38,9 @@ def unjam_task_of(task: str) -> str:
 
 def reset_views(task: str, indices, bank: str = "train") -> dict:
     """{view: features [S, d]} of the reset observations of bank entries ``indices``."""
-    full = B.start_observations(task, bank, indices).astype(np.float64)
-    part = B.start_observations(task, bank, indices, {"observation": "partial"}).astype(np.float64)
-    t = B.components(task).observer.layout["tensions"]
+    full = rollouts.start_observations(task, bank, indices).astype(np.float64)
+    part = rollouts.start_observations(task, bank, indices, {"observation": "partial"}).astype(np.float64)
+    t = components(task).observer.layout["tensions"]
     rest = np.delete(full, np.arange(full.shape[1])[t], axis=1)
     return {"partial": part, "full without tensions": rest, "tensions": full[:, t], "full": full}
 
@@ -51,9 +50,9 @@ def targets(task: str, indices, bank: str = "train", which=TARGETS, workers=None
     """{target: [S]} (module docstring) of bank entries ``indices``."""
     out = {}
     if "two_amp_critical" in which:
-        out["two_amp_critical"] = np.log(B.bank_physics(task, bank, indices)[1])
+        out["two_amp_critical"] = np.log(searches.bank_physics(task, bank, indices)[1])
     if "unjam_amplitude" in which:
-        ch = B.per_state_bound(unjam_task_of(task), bank, indices, workers, use_cache, progress)
+        ch = searches.per_state_bound(unjam_task_of(task), bank, indices, workers, use_cache, progress)
         out["unjam_amplitude"] = np.log(np.array(ch["two_amp"]))
     return out
 
@@ -69,7 +68,7 @@ def oof_r2(X: np.ndarray, y: np.ndarray, folds: int = 5, seed: int = 0) -> float
         for tr, te in cv.split(X):
             pred[te] = y[tr].mean()
     else:
-        pred = cross_val_predict(B.gbm(), X, y, cv=cv)
+        pred = cross_val_predict(fits.gbm(), X, y, cv=cv)
     return float(1.0 - np.mean((y - pred) ** 2) / np.var(y))
 
 
@@ -78,7 +77,7 @@ def leak_report(task: str, n_train: int = 2048, which=TARGETS, workers=None, use
     """R^2 of every (view, target) on the first ``n_train`` train entries of ``task``."""
     if not task_spec(task).varies:
         raise ValueError(f"{task}: its context does not vary (nothing is hidden)")
-    n = len(B.banks_of(task)["train"])
+    n = len(rollouts.banks_of(task)["train"])
     if isinstance(n_train, bool) or not isinstance(n_train, int) or not 10 <= n_train <= n:
         raise ValueError(f"n_train must be an integer with 10 <= n_train <= {n}, got {n_train!r}")
     idx = list(range(n_train))

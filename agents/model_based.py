@@ -31,8 +31,7 @@ import numpy as np
 
 from slider_env.parallel import parallel_map
 
-from . import make_env, task_spec
-from . import baselines as B
+from . import make_env, policy, rollouts, searches, task_spec
 
 QUANTILES = (0.1, 0.5, 0.8, 0.9, 0.95, 0.99)
 #: Position: the quantiles of the (low, median, high) interval ModelPolicy uses are the first,
@@ -71,7 +70,7 @@ def _collect_chunk(item) -> tuple[list, list]:
 def collect(task: str, n_states: int = 2048, episodes: int = 6, max_steps: int = 3, lo_frac: float = 0.15,
             seed: int = 0, workers=None, progress: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """(features [S, dim + 1], jumps [S]) of random-amplitude episodes (module docstring)."""
-    w = B.agent_workers(workers)
+    w = rollouts.agent_workers(workers)
     parts = [p for p in np.array_split(np.arange(n_states), max(1, min(n_states, 8 * w))) if len(p)]
     res = parallel_map(_collect_chunk, [(task, p.tolist(), episodes, max_steps, lo_frac, seed) for p in parts],
                        workers=w, progress=progress, desc=f"model data: {n_states} train entries x {episodes} "
@@ -89,9 +88,9 @@ def fit(task: str, n_states: int = 2048, n_tune: int = 128, episodes: int = 6, s
 
     spec = task_spec(task)
     qs = QUANTILES if spec.env_task == "unjam" else QUANTILES_POSITION
-    key = B.cache_key("model", spec.env_id, spec.kwargs, n_states, episodes, seed, qs, B.banks_of(task)["train"].fingerprint(
+    key = rollouts.cache_key("model", spec.env_id, spec.kwargs, n_states, episodes, seed, qs, rollouts.banks_of(task)["train"].fingerprint(
         range(n_states)))
-    d = B.cache_dir() / "model"
+    d = rollouts.cache_dir() / "model"
     d.mkdir(exist_ok=True)
     path, meta_path = d / f"{key}.pkl", d / f"{key}.json"
     t0 = time.perf_counter()
@@ -104,16 +103,16 @@ def fit(task: str, n_states: int = 2048, n_tune: int = 128, episodes: int = 6, s
         os.replace(tmp, path)
         meta_path.write_text(json.dumps({"n_samples": int(len(y)), "fit_wall_s": time.perf_counter() - t0}))
     meta = json.loads(meta_path.read_text())
-    digest = B.file_digest(path)
+    digest = policy.file_digest(path)
     base = {"policy": "model", "path": str(path), "digest": digest}
     cands = ([{**base, "q": q} for q in Q_GRID] if spec.env_task == "unjam"
              else [{**base, "q": 1, "kappa": k} for k in KAPPA_GRID])
-    idx = B.train_indices(task, n_tune)
-    recs = B.state_results("outcomes", task, [("train", i, cands, {}) for i in idx], workers, use_cache, progress,
+    idx = searches.train_indices(task, n_tune)
+    recs = rollouts.state_results("outcomes", task, [("train", i, cands, {}) for i in idx], workers, use_cache, progress,
                            f"tune the model-based agent: {len(cands)} specs x {len(idx)} train states ({task})")
     succ, heat = np.array([r["success"] for r in recs]), np.array([r["heat"] for r in recs])
-    j = B.select_best(range(len(cands)), succ, heat)
-    search = B.Search("model", task, "train", len(idx), cands, succ.mean(0).tolist(), heat.mean(0).tolist(),
+    j = searches.select_best(range(len(cands)), succ, heat)
+    search = searches.Search("model", task, "train", len(idx), cands, succ.mean(0).tolist(), heat.mean(0).tolist(),
                       cands[j], float(succ[:, j].mean()), float(heat[:, j].mean()), time.perf_counter() - t0,
                       {"n_samples": meta["n_samples"], "quantiles": list(qs)})
     return {"spec": cands[j], "search": search, "path": str(path), **meta}

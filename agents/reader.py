@@ -39,10 +39,9 @@ import time
 
 import numpy as np
 
-from . import baselines as B
-from . import components, make_env, task_spec
-from .probe_policies import PROBE, ProbeReader, ProbeThenFixed, check_probe, features
+from . import components, fits, make_env, rollouts, searches, task_spec
 from .policy import ObservationDecoder
+from .probe_policies import PROBE, ProbeReader, ProbeThenFixed, check_probe, features
 
 __all__ = ["PROBE", "ProbeReader", "ProbeThenFixed", "features", "fit_reader", "probe_observations"]
 
@@ -63,7 +62,7 @@ def probe_observations(task: str, bank: str, indices, probe: float) -> tuple[np.
 
 
 def fit_reader(task: str, probe: float = PROBE, workers=None, use_cache: bool = True,
-               progress: bool = False) -> B.Search:
+               progress: bool = False) -> searches.Search:
     """The probe-and-read agent's regressor and margin on the first ``n_supervised`` train
     entries (module docstring; ``baselines.fit_with_margin``). ``best``: the policy spec
     {"policy": "probe-read", "path", "probe", "margin", "digest"}; ``extra``: the out-of-fold
@@ -75,14 +74,14 @@ def fit_reader(task: str, probe: float = PROBE, workers=None, use_cache: bool = 
         raise ValueError(f"the probe-and-read agent reads the tensions of a varying context: {task} is not a "
                          "randomised task of the full view")
     probe = check_probe(probe, c.action.two_amp_max)
-    g, t0, spec = B.grids_of(task), time.perf_counter(), task_spec(task)
-    idx = B.train_indices(task, g.n_supervised)
+    g, t0, spec = searches.grids_of(task), time.perf_counter(), task_spec(task)
+    idx = searches.train_indices(task, g.n_supervised)
     base = {"policy": "probe-fixed", "probe": probe}
-    ch = B.per_state_bound(task, "train", idx, workers, use_cache, progress, policy=base)
+    ch = searches.per_state_bound(task, "train", idx, workers, use_cache, progress, policy=base)
     X = features(*probe_observations(task, "train", idx, probe))
     y = np.log(np.array(ch["two_amp"]))
-    key = (spec.env_id, spec.kwargs, B.banks_of(task)["train"].fingerprint(idx), probe,
+    key = (spec.env_id, spec.kwargs, rollouts.banks_of(task)["train"].fingerprint(idx), probe,
            hashlib.sha256(y.tobytes()).hexdigest(), hashlib.sha256(X.tobytes()).hexdigest(), sklearn.__version__)
-    return B.fit_with_margin("probe-read", "reader", task, idx, X, y, key, t0, base=base, label="probe-and-read margin",
+    return fits.fit_with_margin("probe-read", "reader", task, idx, X, y, key, t0, base=base, label="probe-and-read margin",
                              spec_extra={"probe": probe}, extra={"probe": probe}, workers=workers,
                              use_cache=use_cache, progress=progress)

@@ -70,13 +70,12 @@ from slider_env.physics.forces import max_abs_rest_force
 
 from .planner import SimulatorPlanner
 from .policy import BaselinePolicy, ObservationDecoder
-from .probe_policies import check_probe
+from .probe_policies import PROBE, check_probe
 
 __all__ = ["ContextFit", "IdentifyingPlanner", "PROBE", "ROBUST"]
 
-#: The probe's 2A, and the perturbed copies of the reconstruction a landing swing must land from
+#: The perturbed copies of the reconstruction a landing swing must land from
 #: (the values the v1 tables were measured with).
-PROBE = 5e-4
 ROBUST = 4
 
 

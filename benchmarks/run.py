@@ -1,4 +1,5 @@
-"""All benchmarks: the simulator table (solvers, compile time, N scaling) and the env table.
+"""All benchmarks: the simulator table (solvers, compile time, N scaling), the env table and the
+seconds to score a policy by the benchmark protocol.
 
     python benchmarks/run.py [--quick]        # what `make bench` runs
 
@@ -20,7 +21,7 @@ HERE = Path(__file__).resolve().parent
 def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     rc = 0
-    for script in ("bench_simulator.py", "bench_env.py"):
+    for script in ("bench_simulator.py", "bench_env.py", "bench_score.py"):
         print(f"\n## {script}\n", flush=True)
         t = time.perf_counter()
         r = subprocess.run([sys.executable, str(HERE / script), *argv])

@@ -311,7 +311,30 @@ def module_docstring(module: str) -> str:
     return rewrite_docstring("\n".join(out))
 
 
+def leaderboard(env_id: str) -> str:
+    """The shipped reference rows of an id, ranked (``slider_env.benchmark.report.leaderboard``)."""
+    try:
+        from slider_env.benchmark.report import leaderboard as board
+    except ImportError as e:
+        return missing_line("slider_env/benchmark/report.py", f"The leaderboard ({e})")
+    try:
+        return board(env_id)
+    except ValueError as e:
+        return missing_line(f"slider_env/benchmark/reference/{env_id}/", f"The reference data ({e})")
+
+
+def policy_kinds(_arg: str = "") -> str:
+    """The policy kinds of ``slider-chain evaluate --policy`` (``slider_chain_agents.registry``)."""
+    try:
+        from slider_chain_agents.registry import markdown_table
+    except ImportError as e:
+        return missing_line("agents/registry.py", f"The policy table ({e})")
+    return markdown_table()
+
+
 MARKERS = {
+    "leaderboard": leaderboard,
+    "policy-kinds": policy_kinds,
     "module-docstring": module_docstring,
     "architecture-layers": architecture_layers,
     "env-kwargs": env_kwargs,

@@ -23,7 +23,7 @@ summary = train(Args(algo="ppo", task="unjam", total_timesteps=cli.timesteps, se
                      eval_freq=max(cli.timesteps // 2, 128), n_eval_episodes=32, checkpoint_freq=0,
                      progress_bar=False))
 print(f"trained {summary['total_timesteps']} steps in {summary['wall_s']:.0f} s "
-      f"({summary['steps_per_s']:.0f} steps/s); saved model.zip and vecnormalize.pkl in {cli.out}/")
+      f"({summary['steps_per_s']:.0f} steps/s); saved model.zip and vecnormalize.json in {cli.out}/")
 
 # 2. evaluate: the model (with its saved statistics) and the paper's fixed protocol, same states
 res = evaluate("unjam", ["fixed:0.011", f"PPO={cli.out}/model.zip"], out=cli.out, n_states=cli.eval_states,

@@ -1,14 +1,16 @@
 """The ``slider-chain`` command line: thin subcommands over the library.
 
 ``main(argv, registrars)`` builds the parser from the physics commands of this package
-(``simulate`` here; ``reproduce``, ``sweep``, ``make-banks``, ``render`` registered by their
-packages' ``cli`` modules) and the ``register(subparsers)`` callables of a higher layer (the
+(``simulate`` and ``warm`` here; ``reproduce``, ``sweep``, ``make-banks``, ``render`` registered
+by their packages' ``cli`` modules) and the ``register(subparsers)`` callables of a higher layer (the
 agents' ``train``, ``evaluate``, ``train-grid``, ``demo``: ``slider_chain_agents.cli.main`` is the
 installed ``slider-chain`` script). Every subcommand turns a ``ValueError`` (bad input) into a
 one-line message on stderr and exit status 2, a missing optional dependency into one line naming
 the extra to install (exit 2), a ``RearrangementError`` into exit status 3; a failed command
 leaves no empty directory its output checks created (``checks``), and a closed pipe on stdout
-(``| head``) ends it quietly, as the Python documentation recommends.
+(``| head``) ends it quietly, as the Python documentation recommends. ``--version`` prints the
+package's version; the help texts are plain text (``plain_text`` strips the reST markup of the
+docstrings and help strings they are made from, in every subcommand).
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import sys
 import warnings
 
@@ -87,12 +90,89 @@ def _cmd_simulate(a) -> int:
     return 0
 
 
+# ---------------------------------------------------------------------------- warm
+def warm_up_all() -> dict:
+    """Compile (or load from numba's cache) every kernel the environments and the simulator use:
+    one reset and one step of each registered env id in both observation modes, one of the
+    native vector env in both, and a short run of the simulator. Returns the seconds spent and
+    whether anything compiled (``physics.compile_notice``)."""
+    import time
+
+    import gymnasium as gym
+
+    from .chain import warm_up
+    from .envs.registration import ENV_IDS
+    from .physics import compile_notice
+
+    t0 = time.perf_counter()
+    warm_up()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)  # Gymnasium's notice that the v0 ids have a v1
+        for env_id in ENV_IDS:
+            for obs in ("full", "partial"):
+                env = gym.make(env_id, observation=obs)
+                env.reset(seed=0)
+                env.step(env.unwrapped.action_for_two_amp(0.5 * env.unwrapped.two_amp_max))
+                env.close()
+        for obs in ("full", "partial"):
+            venv = gym.make_vec("SliderChainRandom-v1", num_envs=2, observation=obs)
+            venv.reset(seed=0)
+            venv.step(venv.action_space.sample() * 0)
+            venv.close()
+    return {"seconds": time.perf_counter() - t0, "compiled": compile_notice.shown(), "env_ids": len(ENV_IDS)}
+
+
+def _cmd_warm(a) -> int:
+    r = warm_up_all()
+    what = "compiled" if r["compiled"] else "loaded from numba's cache (nothing to compile)"
+    print(f"slider-chain warm: the kernels of {r['env_ids']} env ids, the vector env and the simulator "
+          f"{what} in {r['seconds']:.1f} s")
+    return 0
+
+
+# ---------------------------------------------------------------------------- help texts
+#: reST markup of the docstrings -> plain text for ``--help``: (pattern, replacement).
+_MARKUP = [
+    # :func:`x`, :class:`~a.B` (-> B), :ref:`text <target>` (-> text)
+    (re.compile(r":[a-z]+(?::[a-z]+)?:`(~?)([^`<]*?)\s*(?:<[^`>]*>)?`"),
+     lambda m: m.group(2).rsplit(".", 1)[-1] if m.group(1) else m.group(2)),
+    (re.compile(r"``([^`]+)``"), r"\1"),           # ``code`` -> code
+    (re.compile(r"`([^`]+)`__?"), r"\1"),          # `link`_ -> link
+    (re.compile(r"`([^`]+)`"), r"'\1'"),           # `a command` -> 'a command'
+    (re.compile(r"\*\*([^*]+)\*\*"), r"\1"),       # **bold** -> bold
+]
+
+
+def plain_text(text):
+    """``text`` without reST markup (double backticks, roles such as :func:, single backticks,
+    bold); anything but a string is returned as it is."""
+    if not isinstance(text, str):
+        return text
+    for pat, rep in _MARKUP:
+        text = pat.sub(rep, text)
+    return text
+
+
+class PlainHelpParser(argparse.ArgumentParser):
+    """An ``ArgumentParser`` whose help is plain text (``plain_text``); its subcommands' parsers
+    are of its class too (``add_subparsers`` makes them so)."""
+
+    def format_help(self) -> str:
+        return plain_text(super().format_help())
+
+
 def build_parser(registrars=()) -> argparse.ArgumentParser:
     from .envs.cli import register as register_envs
     from .reproduce.cli import register as register_reproduce
     from .sweep.cli import register as register_sweep
 
-    parser = argparse.ArgumentParser(prog="slider-chain", description=__doc__.splitlines()[0])
+    from .version import __version__
+
+    parser = PlainHelpParser(
+        prog="slider-chain", description=__doc__.splitlines()[0],
+        epilog="The first command after an install compiles the numba kernels (~20 s idle, minutes on a loaded "
+               "machine, once): 'slider-chain warm' does it ahead. 'slider-chain COMMAND --help' describes a command.")
+    parser.add_argument("--version", action="version", version=f"slider-chain {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("simulate", help="run the fixed-amplitude protocol and report statistics")
@@ -108,6 +188,13 @@ def build_parser(registrars=()) -> argparse.ArgumentParser:
     p.add_argument("--chunk", type=int, default=2000, help="half-cycles per compiled call / commit")
     add_chain_args(p)
     p.set_defaults(func=_cmd_simulate)
+
+    p = sub.add_parser("warm", help="compile the numba kernels ahead (once after an install; later runs "
+                       "load them from numba's cache)",
+                       description="Compile (or load from numba's cache) every kernel of the environments and "
+                                   "the simulator: one step of each registered env id and of the vector env; "
+                                   "prints the seconds spent.")
+    p.set_defaults(func=_cmd_warm)
 
     for register in (register_reproduce, register_sweep, register_envs, *registrars):
         register(sub)

@@ -41,7 +41,10 @@ Progress (``progress_bar``): on a terminal, a tqdm bar over the items (rate and 
 when stderr is not a terminal (a log file, a pipe), one-line records ``LogProgress`` instead,
 at least every ``LOG_INTERVAL`` (30) seconds while the work runs, each with the count, the rate
 and the time left (``desc: 12/40 chunks (30 %), 0.85 chunks/s, ETA 33 s, elapsed 14 s``), and a
-last one when the work ends. ``progress=None`` (default) shows either; ``progress=True`` also
+last one when the work ends. The rate and the ETA of a record are those of the recent items
+(``RATE_SMOOTHING``, as the terminal bar's), not the average since the start, so that they
+hold after a phase that ran at another pace (the first items paying the kernels' compilation, a
+run of fast or cached items, then slower ones). ``progress=None`` (default) shows either; ``progress=True`` also
 writes the last record of a short run (under ``LOG_INTERVAL``) to a log; ``False`` hides both.
 
     >>> from slider_env.parallel import parallel_map
@@ -51,6 +54,7 @@ writes the last record of a short run (under ``LOG_INTERVAL``) to a log; ``False
 
 from __future__ import annotations
 
+import collections
 import math
 import multiprocessing as mp
 import os
@@ -197,9 +201,19 @@ def _rate(r: float, unit: str) -> str:
     return f"{r * 3600:.3g} {unit}/h"
 
 
+#: ``LogProgress``'s rate and ETA are those of the last ``RATE_WINDOW`` updates.
+RATE_WINDOW = 16
+
+
 class LogProgress:
     """Progress as one-line records for a log file: ``tqdm``'s ``update``, ``set_postfix_str``
     and ``close`` (and ``n``), printing ``desc: n/total unit (pct), rate, ETA, elapsed``.
+
+    The rate of a record (and its ETA) is that of the last ``RATE_WINDOW`` updates, from the
+    first update on: neither the wait for the first item (a pool's start, the kernels'
+    compilation) nor a run of fast (e.g. cached) items long past sets it, and a wait since the
+    last update longer than the window's pace slows it (one long item). Until two updates
+    came, and in the last record, it is the mean rate since the start.
 
     A record is written every ``interval`` seconds, by ``update`` or, when no update comes (one
     long item), by a heartbeat thread, and also when no line at all was written in the process
@@ -214,6 +228,7 @@ class LogProgress:
         self.desc, self.unit, self.unit_scale, self.final = desc, unit, bool(unit_scale), bool(final)
         self.interval = float(LOG_INTERVAL if interval is None else interval)
         self.n = self.initial = int(initial)
+        self._window = collections.deque(maxlen=RATE_WINDOW + 1)  # (time, n) of the last updates
         self.postfix = ""
         self.records = 0
         self.t0 = time.monotonic()
@@ -227,7 +242,10 @@ class LogProgress:
     # the part of tqdm's interface the package uses
     def update(self, n=1) -> None:
         with self._lock:
-            self.n += int(n)
+            n = int(n)
+            self.n += n
+            if n > 0:
+                self._window.append((time.monotonic(), self.n))
             due = self._due()
         if due:
             self._record()
@@ -273,19 +291,28 @@ class LogProgress:
         """The record's text (without the newline)."""
         with self._lock:
             n, post = self.n, self.postfix
-        el = time.monotonic() - self.t0
+            window = list(self._window)
+        now = time.monotonic()
+        el = now - self.t0
         done = n - self.initial
         c = lambda x: _count(x, self.unit_scale)  # noqa: E731
         head = f"{self.desc}: {c(n)}/{c(self.total)} {self.unit}" if self.total else f"{self.desc}: {c(n)} {self.unit}"
         if self.total:
             head += f" ({100.0 * n / self.total:.0f} %)"
         rate = done / el if el > 0 else 0.0
+        if len(window) >= 2 and not last:
+            (t_a, n_a), (t_b, n_b) = window[0], window[-1]
+            per_update = (t_b - t_a) / (len(window) - 1)
+            # the window's pace, slowed by a wait since its last update longer than that pace
+            span = (t_b - t_a) + max(now - t_b - per_update, 0.0)
+            if span > 0:
+                rate = (n_b - n_a) / span
         if last:
             parts = [f"done in {format_duration(el)}"] + ([_rate(rate, self.unit)] if done > 0 else [])
         elif done > 0:
             parts = [_rate(rate, self.unit)]
             if self.total:
-                parts.append(f"ETA {format_duration(max(self.total - n, 0) / rate)}")
+                parts.append(f"ETA {format_duration(max(self.total - n, 0) / rate) if rate > 0 else '?'}")
             parts.append(f"elapsed {format_duration(el)}")
         else:
             parts = [f"elapsed {format_duration(el)}, none done yet"]
@@ -375,7 +402,7 @@ def init_ray(address, workers):
     try:
         import ray
     except ModuleNotFoundError:  # pragma: no cover
-        raise ValueError("engine 'ray' needs Ray (pip install 'ray[default]')") from None
+        raise ValueError("engine 'ray' needs Ray, of the cluster extra: pip install 'slider-chain[cluster]'") from None
     own = False
     if not ray.is_initialized():
         if address in (None, "local"):

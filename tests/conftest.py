@@ -1,6 +1,13 @@
 """Shared fixtures."""
 
+import os
+
 import pytest
+
+# The one-line notice of a numba compilation (slider_env.physics.compile_notice) is for users: off
+# in the test processes and their subprocesses (on a fresh clone the first test to step a chain
+# compiles, and some tests compare stderr), on in the tests of the notice (tests/test_newcomer.py).
+os.environ.setdefault("SLIDER_CHAIN_COMPILE_NOTICE", "0")
 
 #: two_amp_max of the registered randomised ids.
 TWO_AMP_MAX_RANDOM = 0.03

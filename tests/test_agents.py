@@ -122,8 +122,9 @@ def _tiny_train(tmp_path, algo, task, steps, overrides):
     s = train(Args(algo=algo, task=task, total_timesteps=steps, num_envs=4, seed=3, out=str(out),
                    overrides=overrides, eval_freq=steps // 2, eval_envs=4, n_eval_episodes=4,
                    checkpoint_freq=steps // 2, progress_bar=False))
-    assert (out / "model.zip").is_file() and (out / "vecnormalize.pkl").is_file()
-    assert list((out / "checkpoints").glob("*_vecnormalize_*_steps.pkl"))
+    assert (out / "model.zip").is_file() and (out / "vecnormalize.json").is_file()
+    assert list((out / "checkpoints").glob("*_vecnormalize_*_steps.json"))
+    assert not list(out.rglob("*.pkl"))  # no pickle anywhere
     assert (out / "eval" / "evaluations.npz").is_file() and (out / "eval" / "heat.npz").is_file()
     assert any((out / "tb").iterdir())
     run = json.loads((out / "run.json").read_text())
@@ -297,41 +298,31 @@ def test_tasks_are_one_line_each():
     assert task_spec("random_unjam_v1").kwargs["start"] == "settled"
 
 
-def test_results_are_saved_compressed_deterministically_and_atomically(tmp_path):
-    """save_result: the same result gives the same bytes (mtime 0); load_result reads it back,
-    and reads an uncompressed .json of an earlier version; no temporary file is left."""
+def test_results_are_saved_as_summaries_and_per_state_outcomes(tmp_path):
+    """evaluate writes <task>_eval.json (no episodes) and each row's outcomes as a content-named
+    file (the same bytes when saved again); load_result reads both back, checked, and a changed
+    outcome file is refused."""
     import numpy as np
 
-    from slider_chain_agents.evaluate import load_result, save_result
+    from slider_chain_agents.evaluate import evaluate, load_result
 
-    res = {"rows": [{"heat": np.float64(0.1) + 1e-17, "two_amp": np.arange(3) / 7, "ok": True}]}
-    save_result(tmp_path / "a.json.gz", res)
-    first = (tmp_path / "a.json.gz").read_bytes()
-    save_result(tmp_path / "a.json.gz", res)
-    assert (tmp_path / "a.json.gz").read_bytes() == first
-    back = load_result(tmp_path / "a.json.gz")
-    assert back == {"rows": [{"heat": 0.1 + 1e-17, "two_amp": (np.arange(3) / 7).tolist(), "ok": True}]}
-    (tmp_path / "b.json").write_text(json.dumps(back))
-    assert load_result(tmp_path / "b.json") == back
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.json.gz", "b.json"]
+    kw = dict(n_states=3, n_extrap=2, plots=False, n_boot=100, replicas=2)
+    res = evaluate("random_unjam_v1", ["fixed:0.0138", "planner"], out=str(tmp_path / "a"), **kw)
+    evaluate("random_unjam_v1", ["fixed:0.0138", "planner"], out=str(tmp_path / "b"), **kw)
+    rows_a, rows_b = (sorted((tmp_path / d / "random_unjam_v1_rows").glob("*.npz")) for d in "ab")
+    assert [p.name for p in rows_a] == [p.name for p in rows_b] and len(rows_a) == 2
+    assert all(x.read_bytes() == y.read_bytes() for x, y in zip(rows_a, rows_b))
+    back = load_result(tmp_path / "a" / "random_unjam_v1_eval.json")
+    assert "episodes" not in back["rows"][0]
+    for r, g in zip(res["rows"], back["rows"]):
+        assert r["summary"] == g["summary"]
+        assert all(np.array_equal(r["outcomes"][b][k], g["outcomes"][b][k]) for b in r["outcomes"]
+                   for k in r["outcomes"][b])
+    assert back["rows"][1]["outcomes"]["eval"]["heat"].shape == (1, 1, 3)  # the planner runs once
+    data = bytearray(rows_a[0].read_bytes())
+    data[-30] ^= 1
+    rows_a[0].write_bytes(bytes(data))
+    with pytest.raises(ValueError, match="SHA-256"):
+        load_result(tmp_path / "a" / "random_unjam_v1_eval.json")
 
 
-def test_saved_episodes_keep_the_first_entries_traces_and_the_scalars_of_all():
-    """Every seed keeps its traces for the first TRACE_ENTRIES entries only; every scalar stays, so
-    the statistics read from a saved result are those of the full one."""
-    from slider_chain_agents import baselines as B
-    from slider_chain_agents.evaluate import TRACE_ENTRIES, saved_episodes, summarize
-
-    def ep(i, s):
-        return {"index": i, "success": bool((i + s) % 3), "heat": 0.01 * (1 + i % 5 + s), "steps": 1 + i % 4,
-                "work": 1.0 + i, "dissipation": 2.0 + i, "displacement": 19.5, "truncated": False,
-                "two_amp": [0.01] * (1 + i % 4), "x": [1.0] * (1 + i % 4), "heat_steps": [0.01] * (1 + i % 4)}
-
-    n = TRACE_ENTRIES + 5
-    full = {"eval": [[ep(i, s) for i in range(n)] for s in range(3)]}
-    saved = saved_episodes(full)
-    for s in (0, 1, 2):
-        assert saved["eval"][s][:TRACE_ENTRIES] == full["eval"][s][:TRACE_ENTRIES]
-        assert all(not set(B.TRACES) & set(e) for e in saved["eval"][s][TRACE_ENTRIES:])
-        assert [e["heat"] for e in saved["eval"][s]] == [e["heat"] for e in full["eval"][s]]
-    assert summarize(saved["eval"], 200) == summarize(full["eval"], 200)

@@ -26,10 +26,11 @@ LAYERS = [
     ("slider_env.analysis",),
     ("slider_env.sweep",),
     ("slider_env.envs",),
+    ("slider_env.benchmark",),
     ("slider_env.sb3",),
     ("slider_env.reproduce",),
     ("slider_env.sweep.cli", "slider_env.envs.cli", "slider_env.reproduce.cli"),
-    ("slider_env.cli",),
+    ("slider_env.cli", "slider_env.benchmark.cli", "slider_env.benchmark.__main__"),
     ("slider_env",),
     ("slider_chain_agents",),
 ]
@@ -42,6 +43,15 @@ INDEPENDENT = [
     ("slider_env.envs", ("slider_env.sweep", "slider_env.analysis", "slider_env.reproduce", "slider_env.sb3",
                          "slider_env.simulate")),
     ("slider_env.sweep", ("slider_env.envs", "slider_env.analysis", "slider_env.reproduce")),
+    # inside the agents: the policies (and the registry that names them) never import the training,
+    # the rollouts, the searches, the fits or the commands
+    *[(f"slider_chain_agents.{m}", tuple(f"slider_chain_agents.{x}" for x in (
+        "train", "callbacks", "sb3_policy", "rollouts", "searches", "fits", "evaluate", "grid", "tune", "imitate",
+        "leak", "cli", "demo", "kinds", "model_based", "reader", "publish", "baselines")))
+      for m in ("policy", "rules", "learned", "planner", "sysid", "probe_policies", "probe_first", "registry")],
+    # the benchmark protocol needs the envs only: importable with the base install
+    ("slider_env.benchmark", ("slider_env.sb3", "slider_env.sweep", "slider_env.analysis", "slider_env.reproduce",
+                              "slider_env.simulate")),
 ]
 
 

@@ -1,13 +1,14 @@
 """The committed tables of ``agents/results`` reproduce: a few states of every kind of committed
 row, re-run by ``evaluate`` (specs rebuilt with the row's tuned numbers) and compared with the
-committed episodes (``<task>_eval.json.gz`` holds every episode of every row).
+committed per-state outcomes (``<task>_eval.json`` names each row's file in the package's
+reference folder, ``slider_env/benchmark/reference/<env id>/``).
 
-Baselines, bounds and the planner must agree bit for bit (heat, half-cycles, success and the 2A
-trace): their episodes are the simulator's arithmetic. A learned row's network runs in torch's
-float32 kernels, whose last bit differs between CPUs (the code that made the tables, run on
-another CPU, gives the current code's numbers there, not the committed ones): its episodes must
-have the committed half-cycles and outcome, with heat to 1e-6 relative and the 2A trace to 1e-6
-relative or 1e-8 (a few float32 steps of the action).
+Baselines, bounds and the planner must agree bit for bit (heat, half-cycles, success, the final
+displacement, work and dissipation): their episodes are the simulator's arithmetic. A learned
+row's network runs in torch's float32 kernels, whose last bit differs between CPUs (the code
+that made the tables, run on another CPU, gives the current code's numbers there, not the
+committed ones): its episodes must have the committed half-cycles and outcome, with heat and
+displacement to 1e-6 relative.
 """
 
 from __future__ import annotations
@@ -37,7 +38,7 @@ def _own_cache(tmp_path, monkeypatch):
 
 @lru_cache(maxsize=None)
 def committed(task: str) -> dict:
-    return load_result(RESULTS / f"{task}_eval.json.gz")
+    return load_result(RESULTS / f"{task}_eval.json")
 
 
 def committed_row(task: str, spec: str) -> dict:
@@ -51,9 +52,9 @@ def tuned(task: str, spec: str) -> dict:
     return {**r["info"], **p, **p.get("spec", {})}
 
 
-def episodes(row: dict, bank: str, seed: int = 0) -> list:
-    eps = row["episodes"]
-    return (eps[bank] if isinstance(eps, dict) else eps)[seed]
+def unperturbed(row: dict, bank: str, seed: int = 0) -> dict:
+    """{field: [states]} of a row's unperturbed episodes (replica 0) of one seed."""
+    return {k: a[seed, 0] for k, a in row["outcomes"][bank].items()}
 
 
 def check(task: str, pairs: list, n_states: int, n_extrap: int | None = None) -> None:
@@ -61,17 +62,17 @@ def check(task: str, pairs: list, n_states: int, n_extrap: int | None = None) ->
     res = evaluate(task, [p[0] for p in pairs], out=None, n_states=n_states, n_extrap=n_extrap, plots=False,
                    n_boot=100, use_cache=False)
     for (spec, old, seed, exact), row in zip(pairs, res["rows"]):
-        for bank, per_seed in row["episodes"].items():
-            want = episodes(committed_row(task, old), bank, seed)
-            for got, ref in zip(per_seed[0], want):
-                where = f"{task} {old} seed {seed}, {bank} entry {ref['index']}"
-                assert got["index"] == ref["index"] and got["steps"] == ref["steps"], where
-                assert got["success"] == ref["success"], where
+        for bank in row["outcomes"]:
+            got, want = unperturbed(row, bank), unperturbed(committed_row(task, old), bank, seed)
+            for i in range(len(got["heat"])):
+                where = f"{task} {old} seed {seed}, {bank} entry {i}"
+                assert got["steps"][i] == want["steps"][i] and got["success"][i] == want["success"][i], where
                 if exact:
-                    assert got["heat"] == ref["heat"] and got["two_amp"] == ref["two_amp"], where
+                    assert all(got[k][i] == want[k][i] for k in ("heat", "displacement", "work", "dissipation",
+                                                                 "truncated")), where
                 else:
-                    assert got["heat"] == pytest.approx(ref["heat"], rel=1e-6), where
-                    assert got["two_amp"] == pytest.approx(ref["two_amp"], rel=1e-6, abs=1e-8), where
+                    assert got["heat"][i] == pytest.approx(want["heat"][i], rel=1e-6), where
+                    assert got["displacement"][i] == pytest.approx(want["displacement"][i], rel=1e-6, abs=1e-9), where
 
 
 def model(name: str) -> str:
@@ -90,8 +91,8 @@ def test_v0_unjam_rows():
     # the per-state bound: each state's committed amplitude replays its committed episode
     choice = committed_row(t, "per-state")["info"]["choice"]["two_amp"][:6]
     got = B.state_results("episode", t, [("eval", i, {"policy": "fixed", "two_amp": a}, {}) for i, a in enumerate(choice)])
-    ref = episodes(committed_row(t, "per-state"), "eval")[:6]
-    assert [(e["heat"], e["steps"], e["two_amp"]) for e in got] == [(e["heat"], e["steps"], e["two_amp"]) for e in ref]
+    ref = unperturbed(committed_row(t, "per-state"), "eval")
+    assert [(e["heat"], e["steps"]) for e in got] == list(zip(ref["heat"][:6], ref["steps"][:6]))
 
 
 def test_v0_position_rows():
@@ -170,15 +171,64 @@ def test_random_position_v1_rows():
     check(t, [("per-state", "per-state", 0, True), ("planner", "planner", 0, True)], n_states=1, n_extrap=1)
 
 
-@pytest.mark.parametrize("task", ["random_unjam_v1", "random_position_v1"])
-def test_committed_statistics_follow_from_the_committed_episodes(task):
-    """Every row's statistics recomputed from its committed episodes and replicas (saved with their
-    scalars only) are the committed ones."""
-    from slider_chain_agents.evaluate import N_BOOT, summarize
+@pytest.mark.parametrize("task", ["unjam", "position", "random_unjam", "random_position", "random_unjam_v1",
+                                  "random_position_v1"])
+def test_committed_statistics_follow_from_the_committed_outcomes(task):
+    """Every row's statistics recomputed from its committed per-state outcomes are the committed
+    ones (the v0 files were made before the replicas: their summaries lack the replica keys), and
+    the committed markdown table is the one the rows give."""
+    from slider_env.benchmark.report import markdown_table
+    from slider_env.benchmark.stats import N_BOOT, summarize
 
     res = committed(task)
     for r in res["rows"]:
         for b in res["sets"]:
-            got = summarize(r["episodes"][b], N_BOOT, replicas=r["replicas"][b])
+            got = summarize(r["outcomes"][b], N_BOOT, per_replica="replicas" in res and "n_replicas" in r["summary"][b])
+            want = r["summary"][b]
             # as JSON text: exact floats, and a NaN (no success) equals a NaN
-            assert json.dumps(got, sort_keys=True) == json.dumps(r["summary"][b], sort_keys=True), (r["label"], b)
+            assert json.dumps({k: got[k] for k in want}, sort_keys=True) == json.dumps(want, sort_keys=True), \
+                (r["label"], b)
+    if "reference_label" in res:  # the tables written since the Δ column names its reference
+        ref = next(r for r in res["rows"] if r["spec"] == res["reference"])
+        why = ("the best fixed amplitude, by default" if res["reference"] == "best-fixed" else "--reference")
+        table = markdown_table(task, res["env_id"], res["rows"], res["sets"], ref, why, N_BOOT)
+        assert table == res["table_markdown"] == (RESULTS / f"{task}_table.md").read_text().rstrip("\n")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("task", ["random_unjam_v1", "random_position_v1"])
+def test_whole_v1_rows_replay_through_score(task):
+    """Every committed episode (every set, seed and replica) of the v1 rows whose policy is a
+    rule of the observation or a committed SB3 model, replayed through the benchmark's
+    ``score`` (one chain at a time, as the tables): the rules bit for bit, the networks with the
+    committed half-cycles and outcomes and heat to 1e-6 (their float32 kernels' last bits are
+    the CPU's)."""
+    import numpy as np
+
+    from slider_env.benchmark import score
+
+    from slider_chain_agents import make_env, task_spec
+
+    res = committed(task)
+    env_id, R = task_spec(task).env_id, res["replicas"]
+    for r in res["rows"]:
+        if r["spec"] in ("per-state", "planner", "identify", "supervised", "model", "probe-read"):
+            continue  # bound to the env or to the agents' cache of fitted regressors: test_committed_rows above
+        pols = []
+        for p in r["policies"]:
+            spec = {k: v for k, v in p.items() if k not in ("replica", "noise")}
+            env = make_env(task, **(r["env_kwargs"] or {}))
+            pols.append(B.make_policy(spec, env, task))
+        exact = r["kind"] != "learned"
+        for s, pol in enumerate(pols):
+            got = score(pol, env_id, replicas=R, batch=1, env_kwargs=r["env_kwargs"] or {}, progress=False)
+            for b in res["sets"]:
+                want = {k: a[s:s + 1] for k, a in r["outcomes"][b].items()}
+                for k in ("steps", "success", "truncated"):
+                    assert np.array_equal(got.outcomes[b][k], want[k]), (r["label"], s, b, k)
+                for k in ("heat", "displacement", "work", "dissipation"):
+                    if exact:
+                        assert np.array_equal(got.outcomes[b][k], want[k]), (r["label"], s, b, k)
+                    else:
+                        np.testing.assert_allclose(got.outcomes[b][k], want[k], rtol=1e-6, atol=1e-9,
+                                                   err_msg=f"{r['label']} seed {s} {b} {k}")

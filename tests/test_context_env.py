@@ -114,7 +114,7 @@ def test_info_keys_and_types_at_reset_and_every_step(bank):
         env = gym.make(env_id, bank_file=bank)
         obs, info = env.reset(seed=3)
         base = {"jump", "heat", "work", "dissipation", "rearrangements", "theta", "two_amp", "displacement",
-                "heat_total", "quiescent", "context"} | ({"is_success"} if "Position" in env_id else set())
+                "heat_total", "quiescent", "context", "is_success"}
         assert set(info) == base and set(info["context"]) == CTX_KEYS
         u = env.unwrapped
         assert info["context"] == context_info(u.params)

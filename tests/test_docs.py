@@ -5,8 +5,10 @@ run once into a temporary directory (outside the repository, so the checkout sta
 the built site is checked: every public module of ``slider_env`` and ``slider_chain_agents``
 (found here with ``pkgutil.walk_packages`` on the imported packages, independently of the
 hook's own walk over the source tree) has its API page, and no page links outside the site (no
-external URL, no relative link that climbs out of it, no link into the shared folder beside the
-repository such as ``../shared``). The build takes ~10-20 s.
+external URL but the page's own published address under ``site_url``, no relative link that
+climbs out of it, no link into the shared folder beside the repository such as ``../shared``);
+the 404 page (served at any path, so its links are absolute under ``site_url``'s path) links only
+to files of the site. The build takes ~10-20 s.
 """
 
 from __future__ import annotations
@@ -24,6 +26,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 PACKAGES = ("slider_env", "slider_chain_agents")
+#: Where the site is published (mkdocs.yml's site_url): its pages' canonical links point there.
+SITE_URL = (re.search(r"^site_url:\s*(\S+)", (ROOT / "mkdocs.yml").read_text(), flags=re.M) or [None, ""])[1]
 
 
 
@@ -80,7 +84,9 @@ def test_every_public_module_has_an_api_page(site):
 
 
 def test_no_page_links_outside_the_site(site):
+    assert SITE_URL.startswith("https://") and SITE_URL.endswith("/"), "mkdocs.yml needs a site_url"
     root = site.resolve()
+    base = urlsplit(SITE_URL).path  # the site's path where it is published, "/slider-chain/"
     bad = []
     for page in pages(site):
         text = page.read_text()
@@ -88,15 +94,19 @@ def test_no_page_links_outside_the_site(site):
             parts = urlsplit(target)
             if parts.scheme in ("mailto", "data", "javascript") or target.startswith("#") or not target:
                 continue
-            if parts.scheme or parts.netloc:
+            if target.startswith(SITE_URL):  # the page's canonical address: a page of this site
+                resolved = (root / parts.path[len(base):]).resolve()
+            elif parts.scheme or parts.netloc:
                 bad.append(f"{page.relative_to(site)}: external link {target}")
                 continue
-            if parts.path.startswith("/"):
-                # the theme's 404 page links from the site's root (it is served at any path)
-                if page.name != "404.html":
+            elif parts.path.startswith("/"):
+                # the theme's 404 page links from the site's published root (it is served at any path)
+                if page.name != "404.html" or not parts.path.startswith(base):
                     bad.append(f"{page.relative_to(site)}: absolute link {target}")
                     continue
-                resolved = (root / parts.path.lstrip("/")).resolve()
+                resolved = (root / parts.path[len(base):]).resolve()
+                if not resolved.exists():
+                    bad.append(f"404.html: broken link {target}")
             else:
                 resolved = (page.parent / parts.path).resolve()
             if root not in (resolved, *resolved.parents):

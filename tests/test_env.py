@@ -106,7 +106,7 @@ def test_types_and_info_keys():
         env = gym.make("SliderChain-v0" if task == "unjam" else "SliderChainPosition-v0")
         obs, info = env.reset(seed=3)
         keys = {"jump", "heat", "work", "dissipation", "rearrangements", "theta", "two_amp",
-                "displacement", "heat_total", "quiescent"} | ({"is_success"} if task == "position" else set())
+                "displacement", "heat_total", "quiescent", "is_success"}
         assert set(info) == keys
         assert obs.dtype == np.float32 and obs in env.observation_space
         for a in (-0.5, 0.1):

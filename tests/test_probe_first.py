@@ -7,11 +7,11 @@ import json
 import numpy as np
 import pytest
 from stable_baselines3 import SAC
-from stable_baselines3.common.vec_env import VecNormalize
 
 from slider_chain_agents import baselines as B
 from slider_chain_agents import make_env
 from slider_chain_agents.config import Args
+from slider_chain_agents.model_dir import load_vecnormalize
 from slider_chain_agents.probe_first import ProbeFirstPolicy, ProbeFirstVecEnv
 from slider_chain_agents.train import load_sb3_policy, train
 from slider_env.sb3 import BankOrder, SB3VecEnv
@@ -70,8 +70,8 @@ def test_a_model_trained_with_the_probe_acts_in_the_plain_env_as_in_training(tmp
     eps = [B.rollout(pol, env, "eval", i) for i in range(4)]
     assert all(e.two_amp[0] == pytest.approx(PROBE, rel=1e-6) for e in eps)
     # the same four episodes in the training wrapper, with the saved statistics and the model
-    vn = VecNormalize.load(str(out / "vecnormalize.pkl"), ProbeFirstVecEnv(_ordered(4), PROBE, 0.03))
-    vn.training = vn.norm_reward = False
+    vn = load_vecnormalize(out / "vecnormalize.json", ProbeFirstVecEnv(_ordered(4), PROBE, 0.03))
+    vn.norm_reward = False
     model = SAC.load(str(out / "model.zip"))
     obs, seen, over = vn.reset(), [[] for _ in range(4)], np.zeros(4, bool)
     while not over.all():

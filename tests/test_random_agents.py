@@ -20,7 +20,7 @@ pytest.importorskip("stable_baselines3")
 pytest.importorskip("sb3_contrib")
 
 from slider_chain_agents import baselines as B  # noqa: E402
-from slider_chain_agents import make_env  # noqa: E402
+from slider_chain_agents import make_env, task_spec  # noqa: E402
 
 RANDOM_TASKS = ("random_unjam", "random_position")
 
@@ -150,7 +150,7 @@ def test_probing_rule_probes_then_inverts_eq11():
 
 
 def _grids(monkeypatch, task, **kw):
-    key = ("box", B.task_spec(task).env_task)
+    key = ("box", task_spec(task).env_task)
     monkeypatch.setitem(B.GRIDS, key, replace(B.GRIDS[key], **kw))
 
 
@@ -237,8 +237,8 @@ def test_train_stop_resume_and_evaluate(tmp_path, algo, task, obs):
     assert not s["completed"] and not (out / "run.json").exists()
     ck = latest_checkpoint(out)
     steps = json.loads((ck / "state.json").read_text())["num_timesteps"]
-    assert 70 <= steps < 192 and (ck / "model.zip").is_file() and (ck / "vecnormalize.pkl").is_file()
-    assert (ck / "replay_buffer.pkl").is_file() == (algo == "sac")
+    assert 70 <= steps < 192 and (ck / "model.zip").is_file() and (ck / "vecnormalize.json").is_file()
+    assert (ck / "replay_buffer.npz").is_file() == (algo == "sac") and not list(out.rglob("*.pkl"))
     a.stop_after = None
     s = train(a)  # continues from the checkpoint to the budget
     assert s["completed"] and s["resumed_from"] == steps and s["num_timesteps"] == 192
@@ -300,7 +300,7 @@ def test_grid_runs_skips_and_copies(tmp_path, monkeypatch, capsys):
     assert os.environ.get("NUMBA_NUM_THREADS") == env_before
     assert s["n_completed"] == 1 and s["n_runs"] == 1 and s["core_hours"] > 0
     dst = tmp_path / "models" / only[0]
-    assert {p.name for p in dst.iterdir()} == {"model.zip", "vecnormalize.pkl", "run.json", "eval"}
+    assert {p.name for p in dst.iterdir()} == {"model.zip", "vecnormalize.json", "run.json", "eval"}
     assert (dst / "eval" / "heat.npz").is_file()
     run = json.loads((dst / "run.json").read_text())
     assert run["env_kwargs"]["observation"] == "partial" and run["args"]["eval_start"] == 384
@@ -317,6 +317,7 @@ def test_every_grid_run_has_its_hyperparameters(tmp_path):
     """Each run of the grid (and of the pairs experiment) finds its YAML file, whose env kwargs
     agree with the run's observation, and exactly the pairs runs name a bank file of their own."""
     from slider_chain_agents import grid as G
+    from slider_chain_agents import task_spec
     from slider_chain_agents.config import hyperparams_path, load_hyperparams
     from slider_chain_agents.train import resolve_hyperparams
 
@@ -327,7 +328,7 @@ def test_every_grid_run_has_its_hyperparameters(tmp_path):
         a = it["args"]
         path = hyperparams_path(a["algo"], a["task"], a["observation"])
         assert path.is_file(), path
-        run, _ = resolve_hyperparams(load_hyperparams(path, ""), a["algo"])
+        run, _ = resolve_hyperparams(load_hyperparams(path, task_spec(a["task"]).env_id), a["algo"])
         assert run.get("env_kwargs", {}).get("observation", "full") == a["observation"], it["name"]
         assert ("pairs" in it["name"]) == ("bank_file" in a["env_kwargs"])
 
@@ -343,9 +344,10 @@ def test_cli_evaluate_random_two_states(tmp_path, capsys):
     assert "**held-out**" in out and "**extrapolation**" in out and "simulator planner" in out
     from slider_chain_agents.evaluate import load_result
 
-    res = load_result(tmp_path / "random_position_eval.json.gz")
-    assert not (tmp_path / "random_position_eval.json").exists()
-    assert [len(r["episodes"]["extrap"][0]) for r in res["rows"]] == [2] * 5
+    res = load_result(tmp_path / "random_position_eval.json")
+    assert not (tmp_path / "random_position_eval.json.gz").exists()
+    assert [r["outcomes"]["extrap"]["heat"].shape for r in res["rows"]] == [(1, 1, 2)] * 5
+    assert sorted(p.name for p in (tmp_path / "random_position_rows").iterdir())[-1] == "index.json"
     assert (tmp_path / "random_position_traces.png").is_file() and (tmp_path / "random_position_heat.png").is_file()
     # errors name the flag, before anything runs
     assert main(["evaluate", "--task", "random_unjam", "--policy", "oracle:-1", "--out", ""]) == 2
@@ -361,11 +363,14 @@ def test_cli_evaluate_random_two_states(tmp_path, capsys):
 def test_gap_closed_hand_made_and_undefined_without_a_gap():
     """(H_bf - H) / (H_bf - H_or) on hand-made heats; NaN (printed "—") when the oracle spends no
     less than the best fixed amplitude."""
+    from slider_env.benchmark.report import markdown_table
+    from slider_env.benchmark.stats import gap_closed
+
     from slider_chain_agents.baselines import Episode
-    from slider_chain_agents.evaluate import gap_closed, markdown_table
+    from slider_chain_agents.publish import outcomes_of
 
     def eps(heats):
-        return [[asdict(Episode(i, True, h, 1, 0.0, 0.0, 10.0, False)) for i, h in enumerate(heats)]]
+        return outcomes_of([[asdict(Episode(i, True, h, 1, 0.0, 0.0, 10.0, False)) for i, h in enumerate(heats)]])
 
     best, oracle, pol = eps([10.0, 12.0]), eps([8.0, 8.0]), eps([9.0, 9.0])  # gap 3, closed 2
     g = gap_closed(pol, best, oracle, n_boot=200)
@@ -377,7 +382,7 @@ def test_gap_closed_hand_made_and_undefined_without_a_gap():
          "median_heat": 9.0, "median_heat_ci": [9.0, 9.0], "half_cycles": 1.0, "work": 0.0, "dissipation": 0.0}
     rows = [{"label": "a", "spec": "best-fixed", "summary": {"eval": s}, "vs_ref": None, "gap": {"eval": none}},
             {"label": "b", "spec": "oracle", "summary": {"eval": s}, "vs_ref": None, "gap": {"eval": g}}]
-    table = markdown_table("random_unjam", rows, {"eval": 2}, rows[0], "default")
+    table = markdown_table("random_unjam", "SliderChainRandom-v0", rows, {"eval": 2}, rows[0], "default")
     cells = [line.split(" | ") for line in table.splitlines() if line.startswith("| a ") or line.startswith("| b ")]
     assert cells[0][-3] == "—" and cells[1][-3].startswith("67 % [")  # the gap column, before work, dissipation
 

@@ -114,7 +114,7 @@ def pol_path(tmp_path):
 def test_the_committed_row_replays_from_the_committed_regressor():
     """The committed regressor (``agents/models/random_unjam_v1_probe_read``) is the row's (its
     digest) and replays the row's first episodes bit for bit (trees: float64 sums)."""
-    rows = [r for r in load_result(RESULTS / f"{TASK}_eval.json.gz")["rows"] if r["spec"] == "probe-read"]
+    rows = [r for r in load_result(RESULTS / f"{TASK}_eval.json")["rows"] if r["spec"] == "probe-read"]
     assert len(rows) == 1
     row = rows[0]
     spec = dict(row["policies"][0])
@@ -123,11 +123,12 @@ def test_the_committed_row_replays_from_the_committed_regressor():
     spec["path"] = str(path)
     env = make_env(TASK)
     pol = B.make_policy(spec, env, TASK)
-    for bank, per_seed in row["episodes"].items():
-        for ref in per_seed[0][:3]:
-            got = B.rollout(pol, env, bank, ref["index"])
-            assert (got.heat, got.steps, got.success, got.two_amp) == (
-                ref["heat"], ref["steps"], ref["success"], ref["two_amp"]), (bank, ref["index"])
+    for bank, out in row["outcomes"].items():
+        for i in range(3):
+            got = B.rollout(pol, env, bank, i)
+            assert (got.heat, got.steps, got.success, got.displacement) == (
+                out["heat"][0, 0, i], out["steps"][0, 0, i], out["success"][0, 0, i], out["displacement"][0, 0, i]), \
+                (bank, i)
 
 
 def test_fit_reader_labels_the_state_after_the_probe_and_picks_its_best_margin(monkeypatch):

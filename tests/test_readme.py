@@ -10,9 +10,9 @@ The README's ``sh`` blocks are split into commands (continuation lines joined); 
 ``pip`` commands (the set-up: what ``make test`` itself runs) are not run here. Long commands run
 with the substitutions of ``SHORTER`` (fewer steps or half-cycles, fewer evaluated states); the
 ``python`` blocks likewise. A block's commands run in order (a later one may use an earlier one's
-output). The evaluation of a best-fixed row from an empty cache tunes it on 512 training states
-(minutes): the default suite evaluates a fixed amplitude in its place (``FAST``), the slow suite
-runs the block as written.
+output). The README's examples finish in minutes as written (its text says how long each takes):
+none tunes a best-fixed row from an empty cache (a search of 101 amplitudes on 512 training
+states, 25-35 min), ``test_readme_examples_skip_the_long_searches``.
 """
 
 from __future__ import annotations
@@ -29,17 +29,15 @@ ROOT = Path(__file__).resolve().parent.parent
 README = (ROOT / "README.md").read_text()
 #: (pattern, replacement) applied to a command or code block before it runs.
 SHORTER = [
-    (r"--timesteps 100000", "--timesteps 300"),
+    (r"--timesteps 30000", "--timesteps 300"),
     (r"--half-cycles 20000", "--half-cycles 30"),
     (r"--half-cycles 2000", "--half-cycles 30"),
     (r"--two-amp-range 0\.0070:0\.0080:0\.0002", "--two-amp-range 0.0070:0.0072:0.0002"),
     (r"--replicas 3", "--replicas 2 --n-states 4 --n-extrap 2 --no-plots"),
-    (r"-n 100000", "-n 300 -params learning_starts:100 n_envs:2 gradient_steps:2 --eval-freq -1"),
+    (r"-n 30000", "-n 300 -params learning_starts:100 n_envs:2 gradient_steps:2 --eval-freq -1"),
     (r"reproduce --quick", "reproduce --quick --figs 7"),
     (r"total_timesteps=2_000", "total_timesteps=200"),
 ]
-#: Substitutions of the default suite only (the slow suite runs the commands as written).
-FAST = [(r"--policy best-fixed", "--policy fixed:0.0142")]
 
 
 def _blocks(lang: str) -> list[str]:
@@ -58,8 +56,8 @@ def _command_blocks() -> list[list[str]]:
     return out
 
 
-def _short(text: str, fast: bool = False) -> str:
-    for pat, rep in SHORTER + (FAST if fast else []):
+def _short(text: str) -> str:
+    for pat, rep in SHORTER:
         text = re.sub(pat, rep, text)
     return text
 
@@ -86,13 +84,13 @@ def test_the_readme_has_the_two_commands_first():
     assert len(README.splitlines()) <= 250
 
 
-def _run_block(cmds: list[str], tmp_path, fast: bool) -> None:
+def _run_block(cmds: list[str], tmp_path) -> None:
     before = _status()
     work = tmp_path / "work"
     work.mkdir()
     (work / "agents").symlink_to(ROOT / "agents")
     for cmd in cmds:
-        run = _short(cmd, fast).replace("python -m", f"{sys.executable} -m", 1)
+        run = _short(cmd).replace("python -m", f"{sys.executable} -m", 1)
         r = subprocess.run(run, shell=True, cwd=work, env=_env(tmp_path), capture_output=True, text=True,
                            timeout=1800)
         assert r.returncode == 0, f"{run}\n{r.stdout[-2000:]}\n{r.stderr[-3000:]}"
@@ -101,13 +99,16 @@ def _run_block(cmds: list[str], tmp_path, fast: bool) -> None:
 
 @pytest.mark.parametrize("k", range(len(BLOCKS)))
 def test_readme_commands_run(k, tmp_path):
-    _run_block(BLOCKS[k], tmp_path, fast=True)
+    _run_block(BLOCKS[k], tmp_path)
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("k", [k for k, b in enumerate(BLOCKS) if any(re.search(p, c) for p, _ in FAST for c in b)])
-def test_readme_commands_run_as_written(k, tmp_path):
-    _run_block(BLOCKS[k], tmp_path, fast=False)
+def test_readme_examples_skip_the_long_searches():
+    """No README command tunes a best-fixed row (25-35 min from an empty cache): the evaluation
+    example names the tuned amplitude, and the text says how long each example takes."""
+    cmds = [c for b in BLOCKS for c in b]
+    assert not [c for c in cmds if re.search(r"--policy\s+\"?([^\s\"=]*=)?best-fixed", c)]
+    assert any("evaluate" in c for c in cmds)
+    assert re.search(r"the evaluation [\d.]+ min", " ".join(README.split()))
 
 
 def test_readme_outputs_are_ignored():

@@ -13,8 +13,11 @@ from pathlib import Path
 
 import numpy as np
 
+from slider_env.benchmark.stats import summarize
+
 from slider_chain_agents import baselines as B
-from slider_chain_agents.evaluate import parse_policy, summarize
+from slider_chain_agents.evaluate import parse_policy
+from slider_chain_agents.publish import outcomes_of
 
 MODEL = Path(__file__).resolve().parent.parent / "agents" / "models" / "random_position_sac_full_s3" / "model.zip"
 TASK = "random_position"
@@ -32,8 +35,8 @@ def _episodes(policy: dict, replica: int) -> list[dict]:
 def test_two_evaluations_with_different_perturbations_agree_within_their_ci():
     policy = parse_policy(str(MODEL), TASK)["policies"][0]
     reps = [_episodes(policy, k) for k in range(6)]
-    a = summarize([reps[0]], n_boot=2000, replicas=[[reps[1], reps[2]]])
-    b = summarize([reps[3]], n_boot=2000, replicas=[[reps[4], reps[5]]])
+    a = summarize(outcomes_of([reps[0]], [[reps[1], reps[2]]]), n_boot=2000)
+    b = summarize(outcomes_of([reps[3]], [[reps[4], reps[5]]]), n_boot=2000)
     # the perturbations do change trajectories (else the test would compare a table with itself)
     heats = np.array([[e["heat"] for e in r] for r in reps])
     assert (np.abs(heats - heats[0]) > 0.1 * heats[0]).any(axis=0).sum() >= 2

@@ -107,7 +107,7 @@ def test_imitation_clones_the_planner_and_records_its_rounds(tmp_path):
     rounds = run["imitation"]["rounds"]
     assert [r["round"] for r in rounds] == [0, 1] and rounds[1]["n_samples"] > rounds[0]["n_samples"]
     assert json.loads((tmp_path / "bc" / "run.json").read_text())["completed"] is True
-    assert run["frame_stack"] == 1 and not (tmp_path / "bc" / "vecnormalize.pkl").exists()
+    assert run["frame_stack"] == 1 and not (tmp_path / "bc" / "vecnormalize.json").exists()
     # the student reproduces the expert's first action on the states it was cloned on
     F, y = I._labels(TASK, [0, 1], None, 1, False, "labels")
     X = I.inputs(F)

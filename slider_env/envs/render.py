@@ -16,6 +16,10 @@ step and in total, reward and rearrangements.
 matplotlib backend (a display); on a headless machine it raises ``DisplayUnavailableError`` with
 a hint (use ``render_mode="rgb_array"`` or ``slider-chain render --out episode.gif``).
 
+``require_plot_extra(render_mode)``: the envs' constructors call it; a mode that draws frames
+("rgb_array", "human") without Pillow fails there with ``PlotExtraMissing``, one line naming
+``pip install 'slider-chain[plot]'`` (not at the first ``render()``).
+
 ``write_animation(path, frames, fps)``: GIF (Pillow) or MP4 (needs imageio-ffmpeg or PyAV; without
 them it writes a GIF next to the requested path and says so on stderr).
 """
@@ -27,6 +31,7 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 
 WIDTH = 640
@@ -63,6 +68,27 @@ class Frame:
 
 class DisplayUnavailableError(RuntimeError):
     """render_mode='human' was requested where no interactive matplotlib backend is available."""
+
+
+class PlotExtraMissing(gym.error.DependencyNotInstalled, ModuleNotFoundError):
+    """A render mode that draws frames was asked for without the plot extra's packages (Pillow;
+    matplotlib for "human"): Gymnasium's ``DependencyNotInstalled`` and a ``ModuleNotFoundError``
+    naming the missing module (so the command line names the extra too)."""
+
+
+def require_plot_extra(render_mode) -> None:
+    """Raise ``PlotExtraMissing`` (one line naming ``pip install 'slider-chain[plot]'``) at an
+    env's construction when ``render_mode`` draws frames ("rgb_array", "human") and Pillow is
+    missing, instead of a bare ``ModuleNotFoundError`` at the first ``render()``."""
+    if render_mode not in ("rgb_array", "human"):
+        return
+    try:
+        import PIL.Image  # noqa: F401
+        import PIL.ImageDraw  # noqa: F401
+        import PIL.ImageFont  # noqa: F401
+    except ImportError:
+        raise PlotExtraMissing(f"render_mode={render_mode!r} needs Pillow, of the plot extra: "
+                               "pip install 'slider-chain[plot]'", name="PIL") from None
 
 
 def _font():
@@ -193,8 +219,8 @@ class HumanViewer:
         try:
             import matplotlib.pyplot as plt
         except ImportError:
-            raise DisplayUnavailableError("render_mode='human' needs matplotlib "
-                                          "(pip install slider-chain[plot])") from None
+            raise DisplayUnavailableError("render_mode='human' needs matplotlib, of the plot extra: "
+                                          "pip install 'slider-chain[plot]'") from None
         backend = plt.get_backend()
         if not _interactive(backend):
             raise DisplayUnavailableError(

@@ -25,15 +25,15 @@ from .actions import AmplitudeAction, action_for_two_amp, check_two_amp_max  # n
 from .context import INFO_KEYS as CONTEXT_INFO_KEYS
 from .context import Context, ContextPoint, ContextSpace, context_info
 from .observations import ObservationBuilder
-from .render import Frame
+from .render import Frame, require_plot_extra
 from .starts import BankStart
 from .tasks import Task, make_task
 
 #: Default largest peak-to-peak amplitude 2A_max of an action (the registrations of the
 #: randomised ids set their own).
 TWO_AMP_MAX_DEFAULT = 0.02
-#: Info keys of every step and reset (plus "is_success" for "position", and "context" when the
-#: context varies).
+#: Info keys of every step and reset (plus "is_success", which every task defines, and "context"
+#: when the context varies).
 INFO_KEYS = ("jump", "heat", "work", "dissipation", "rearrangements", "theta", "two_amp",
              "displacement", "heat_total", "quiescent")
 #: The keyword arguments of each constructor group (a flat keyword refines its group).
@@ -216,11 +216,11 @@ class SliderChainEnv(gym.Env[np.ndarray, np.ndarray]):
 
     ## Episode End
 
-    unjam terminates when x >= D; position on landing in [D - delta, D + delta] (success,
-    ``info["is_success"]``) or on passing beyond it (failure). Truncation at 200 steps
-    (``TimeLimit`` of the registration). ``info`` (Python types): jump, heat, work,
-    dissipation, rearrangements, theta, two_amp, displacement, heat_total, quiescent, is_success
-    (position) and, when the context varies, context {tan_alpha, l0, mu_s, mu_d,
+    unjam terminates when x >= D (success); position on landing in [D - delta, D + delta]
+    (success) or on passing beyond it (failure); ``info["is_success"]`` says which, for both.
+    Truncation at 200 steps (``TimeLimit`` of the registration). ``info`` (Python types): jump,
+    heat, work, dissipation, rearrangements, theta, two_amp, displacement, heat_total, quiescent,
+    is_success and, when the context varies, context {tan_alpha, l0, mu_s, mu_d,
     two_amp_critical} (the episode's true parameters: for evaluation, not for the policy).
 
     ## Arguments
@@ -253,6 +253,9 @@ class SliderChainEnv(gym.Env[np.ndarray, np.ndarray]):
     * v0: tasks unjam and position on the paper's chain; the randomised ids with jammed starts
       (theta = +-A0 at reset, and 2A0 is 0.962-1.017 x the context's 2A*: theta reveals 2A* of
       the hidden context to every observation; kept bit for bit, superseded by v1).
+    * Every id: ``info["is_success"]`` on every task (unjam: x >= D), added to the infos without
+      changing an observation, reward or flag (the golden episodes re-recorded for that key and
+      the ``ansi`` frame's "success" alone).
     """
 
     metadata = {"render_modes": ["human", "rgb_array", "ansi"], "render_fps": 4}
@@ -264,6 +267,7 @@ class SliderChainEnv(gym.Env[np.ndarray, np.ndarray]):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, "
                              f"got {render_mode!r}")
+        require_plot_extra(render_mode)
         adopt(self, c)
         self.render_mode = render_mode
         self.action_space = c.action.space

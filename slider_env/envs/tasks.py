@@ -63,10 +63,11 @@ def _non_negative(name: str, value, hi: float = TASK_NUMBER_MAX) -> float:
 
 
 class Task:
-    """Base class: a task has a name, a target distance and ``evaluate``."""
+    """Base class: a task has a name, a target distance and ``evaluate``; every task defines
+    success (``info["is_success"]`` of the envs)."""
 
     name = "task"
-    has_success = False
+    has_success = True
 
     def __init__(self, target_distance: float, heat_unit: float = HEAT_UNIT, progress_bonus: float = 10.0):
         self.target_distance = _positive("target_distance", target_distance)
@@ -101,7 +102,6 @@ class UnjamTask(Task):
     """Creep the centre of mass by ``target_distance`` with minimal heat (see module docstring)."""
 
     name = "unjam"
-    has_success = False
     default_distance = 10.0
 
     def __init__(self, target_distance: float = 10.0, heat_unit: float = HEAT_UNIT,

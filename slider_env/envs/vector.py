@@ -61,7 +61,7 @@ from ..physics.driving import centre_of_mass, run_batch
 from ..records import REST_THRESHOLD
 from .context import INFO_KEYS as CONTEXT_INFO_KEYS
 from .context import context_info
-from .render import Frame
+from .render import Frame, require_plot_extra
 from .slider_chain import ENV_KWARGS, adopt, make_components, reset_info
 
 
@@ -115,6 +115,7 @@ class SliderChainVectorEnv(VectorEnv):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, "
                              f"got {render_mode!r}")
+        require_plot_extra(render_mode)
         unknown = set(env_kwargs) - set(ENV_KWARGS)
         if unknown:
             raise TypeError(f"unexpected keyword argument(s) {sorted(unknown)}")

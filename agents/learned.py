@@ -1,0 +1,93 @@
+"""The learned policies of the baselines, with the SB3 ``predict`` interface: ``Supervised``
+(one swing regressed on the reset view, ``fits.fit_supervised``) and ``ModelPolicy`` (the
+model-based agent's inverted quantile models of the jump, ``model_based``). Their model files
+are checked against the digest their spec names before they are read."""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+
+import numpy as np
+
+from .policy import BaselinePolicy, ObservationDecoder, file_digest, one_thread
+from .policy import row_state as _row_state
+
+
+# ---------------------------------------------------------------------------------- policies
+class Supervised(BaselinePolicy):
+    """The "read the chain" baseline: at the start of an episode 2A = exp(f(obs) + margin), kept
+    for the whole episode, with f a regressor of the log of each training state's per-state best
+    amplitude from its reset observation (``fit_supervised``: gradient boosting, trained on
+    training entries only, the margin chosen out of fold). SB3 ``state``: the 2A per row."""
+
+    name = "supervised"
+
+    def __init__(self, decoder: ObservationDecoder, path: str, margin: float = 0.0, digest: str | None = None):
+        import pickle
+
+        super().__init__(decoder.two_amp_max)
+        data = Path(path).read_bytes()  # checked, then unpickled: the same bytes
+        if digest is not None and hashlib.sha256(data).hexdigest()[:20] != digest:
+            raise ValueError(f"the supervised model {path!r} is not the one its spec names (digest)")
+        self.model = pickle.loads(data)  # noqa: S301 - the project's own cache file, checked by its digest
+        self.margin = float(margin)
+
+    def two_amps(self, obs, state, episode_start):
+        st, starts = _row_state(state, episode_start, obs.shape[0], 1)
+        if starts.any():
+            with one_thread():
+                st[starts, 0] = np.exp(self.model.predict(obs[starts].astype(np.float64)) + self.margin)
+        return st[:, 0].copy(), st
+
+
+class ModelPolicy(BaselinePolicy):
+    """The model-based agent's policy (``model_based``): a learned model of the jump of the next
+    half-cycle, quantile regressors j_q(obs, 2A) (q in ``quantiles``), inverted on a dense grid of
+    2A over (0, 2A_max] at every step. Unjam: the smallest 2A whose q-quantile jump reaches the
+    distance left (``q``: an index of ``quantiles``). Position: the 2A whose median jump lands at
+    the window's centre minus ``kappa`` x the half-width of its (low, high) quantile interval
+    (the median when kappa = 0; aiming short when the model is unsure, to land with the next
+    swing). ``q`` and ``kappa`` are tuned on training entries. SB3 ``state``: unused."""
+
+    name = "model"
+    GRID = 160
+
+    def __init__(self, decoder: ObservationDecoder, path: str, q: int = 1, kappa: float = 0.0,
+                 digest: str | None = None):
+        import pickle
+
+        super().__init__(decoder.two_amp_max)
+        if digest is not None and file_digest(path) != digest:
+            raise ValueError(f"the model {path!r} is not the one its spec names (digest)")
+        with open(path, "rb") as f:
+            saved = pickle.load(f)  # noqa: S301 - the project's own cache file, checked by its digest
+        self.models, self.quantiles = saved["models"], saved["quantiles"]
+        self.decoder, self.q, self.kappa = decoder, int(q), float(kappa)
+        self.grid = np.linspace(0.0, self.two_amp_max, self.GRID + 1)[1:]
+
+    def jumps(self, obs: np.ndarray, which) -> np.ndarray:
+        """[K, len(which), GRID] predicted jumps (quantile models ``which``) of every grid 2A
+        (features: the observation and log 2A, as ``model_based.collect`` records them)."""
+        K, G = obs.shape[0], self.grid.size
+        X = np.concatenate([np.repeat(obs.astype(np.float64), G, axis=0),
+                            np.tile(np.log(self.grid), K)[:, None]], axis=1)
+        with one_thread():
+            return np.stack([self.models[i].predict(X).reshape(K, G) for i in which], axis=1)
+
+    def two_amps(self, obs, state, episode_start):
+        x = self.decoder.displacement(obs)
+        out = np.empty(obs.shape[0])
+        D = self.decoder.target_distance
+        if self.decoder.task == "unjam":
+            J = self.jumps(obs, [self.q])[:, 0]
+            for k in range(obs.shape[0]):
+                ok = np.flatnonzero(x[k] + J[k] >= D)
+                out[k] = self.grid[ok[0]] if ok.size else self.grid[-1]
+            return out, state
+        lo, mid, hi = 0, len(self.quantiles) // 2, len(self.quantiles) - 1
+        J = self.jumps(obs, [lo, mid, hi])
+        for k in range(obs.shape[0]):
+            aim = D - self.kappa * 0.5 * (J[k, 2] - J[k, 0])
+            out[k] = self.grid[int(np.argmin(np.abs(x[k] + J[k, 1] - aim)))]
+        return out, state
