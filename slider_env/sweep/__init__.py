@@ -2,9 +2,10 @@
 
 - ``grid``: ``RunSpec`` (one run, with a stable ``run_id``) and ``Sweep`` (a product grid over
   (2A, mu_s, N, l0, seed) or an explicit list of runs).
-- ``store``: the on-disk layout, its crash-safe commit protocol and its checksums (codec and
-  manifest); ``load_run``, ``list_runs``, ``select_runs``, ``load_state`` read results back
-  without rerunning, checking what they read; ``verify_store`` / ``SweepStore.repair``.
+- ``store`` (a package, one module per concern): the on-disk layout, its crash-safe commit
+  protocol and its checksums (codec and manifest); ``load_run``, ``list_runs``, ``select_runs``,
+  ``load_state`` read results back without rerunning, checking what they read;
+  ``verify_store`` / ``SweepStore.repair``.
 - ``engines``: ``run_sweep`` (local process pool, or Ray) and ``run_to_store`` (one resumable
   long run).
 - ``cli``: ``slider-chain sweep``.

@@ -213,7 +213,7 @@ def _remove_new_store(store: Path, created: list[Path], was_empty: bool) -> None
 def _cmd_sweep(a) -> int:
     from ..checks import check_int, check_output_dir
     from .engines import SweepError, run_sweep
-    from .store import SweepStore, format_runs, runs_json
+    from .store import SweepStore
 
     modes = [f for f, v in (("--store", a.store), ("--verify", a.verify), ("--repair", a.repair))
              if v is not None]
@@ -355,6 +355,64 @@ def _cmd_repair(a) -> int:
     for c in bad:
         print(f"slider-chain sweep: error: {c.damage[0].line(a.repair)}", file=sys.stderr)
     return 1 if bad or unrepaired else 0
+
+
+# ---------------------------------------------------------------------------- output
+def _status(i) -> str:
+    return "complete" if i.complete else (f"{100 * i.fraction:5.1f}%" if i.done else "pending")
+
+
+def format_runs(infos: list) -> str:
+    """A text table of runs and their completion (``slider-chain sweep --list``); ``infos`` may
+    hold ``RunCheck`` objects, whose damaged runs show as DAMAGED."""
+    from .store import RunCheck
+
+    if not infos:
+        return "(no runs)"
+    head = f"{'run id':<56} {'2A':>9} {'mu_s':>6} {'N':>5} {'l0':>8} {'seed':>5} {'warmup':>7} " \
+           f"{'recorded':>19} status"
+    checks = [x if isinstance(x, RunCheck) else RunCheck(x.run_id, x) for x in infos]
+    known = [c for c in checks if c.info is not None]
+    lines = [head]
+    for c in known:
+        i, s = c.info, c.info.spec
+        status = "DAMAGED" if not c.ok else _status(i) + (" (no manifest)" if c.legacy else "")
+        lines.append(f"{i.run_id:<56} {s.two_amp:>9.6g} {s.params.mu_s:>6.4g} "
+                     f"{s.params.n_sliders:>5d} {s.params.l0:>8.6g} {s.seed:>5d} {s.warmup:>7d} "
+                     f"{i.recorded:>9d}/{s.half_cycles:<9d} {status}")
+    for c in checks:
+        if c.info is None:
+            lines.append(f"{c.run_id:<56} {'?':>9} {'?':>6} {'?':>5} {'?':>8} {'?':>5} {'?':>7} "
+                         f"{'?':>19} DAMAGED")
+    n_c = sum(c.info.complete and c.ok for c in known)
+    n_d = sum(not c.ok for c in checks)
+    lines.append(f"{len(checks)} run(s), {n_c} complete" + (f", {n_d} DAMAGED" if n_d else ""))
+    return "\n".join(lines)
+
+
+def _json_default(o):  # pragma: no cover - numpy scalars in a row
+    import numpy as np
+
+    if isinstance(o, (np.integer, np.floating)):
+        return o.item()
+    raise TypeError(type(o).__name__)
+
+
+def runs_json(infos: list) -> str:
+    """The runs as a JSON list of rows (``slider-chain sweep --list --json``); a ``RunCheck``'s row
+    adds its damage and whether it is legacy."""
+    from .store import RunCheck
+
+    rows = []
+    for x in infos:
+        if isinstance(x, RunCheck):
+            d = x.info.to_dict() if x.info is not None else {"run_id": x.run_id}
+            d["damage"] = [dm.describe() for dm in x.damage]
+            d["legacy"] = x.legacy
+        else:
+            d = x.to_dict()
+        rows.append(d)
+    return json.dumps(rows, default=_json_default)
 
 
 def _report_dict(r) -> dict:
