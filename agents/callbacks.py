@@ -30,16 +30,6 @@ from .model_dir import (
     save_vecnormalize,
     write_manifest,
 )
-from .sb3_policy import (  # noqa: F401
-    SB3Policy,
-    algo_of,
-    check_env_kwargs_of,
-    find_vecnormalize,
-    learning_curves,
-    load_sb3_policy,
-    probing,
-    run_summary,
-)
 
 
 def _episode_end(task: str, info: dict) -> tuple[float, bool]:

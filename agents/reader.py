@@ -3,8 +3,7 @@
     slider-chain evaluate --task random_unjam_v1 --policy probe-read
 
 With the context hidden, the full view at reset (the settled chain's tensions) tells a regressor
-little of the unjamming amplitude (the supervised baseline's out-of-fold R^2 is ~0.4 on v1). A
-small first swing asks the chain: every spring that does not slip shifts its tension by
+little of the unjamming amplitude (the supervised baseline). A small first swing asks the chain: every spring that does not slip shifts its tension by
 -l0 d theta (u_{n+1} - u_n = T_n + l0 theta), so the view after the probe holds the spring
 stiffness l0 (and the end sliders that slip respond to the friction and the slope). The agent is
 
@@ -26,10 +25,8 @@ The probe's information is what a learner may honestly use: nothing of it is in 
 (``slider-chain leak`` measures that view), and the agent reads only observations. It is the
 supervised baseline of the same full view with one probing half-cycle before its swing; what it
 learns is the identification (the map from the probe's response to the amplitude), not the
-probe, whose size is an argument. Measured on 2048 train entries: the out-of-fold R^2 of the
-fit's label is 0.91 (probe 5e-4); of the bare state's best amplitude, 0.90-0.91 for probes of
-2.5e-4 to 2e-3, against 0.38 from the reset view alone and 0.95 from the reset view plus the
-true context.
+probe, whose size is an argument. The measured R^2 of the fit (by probe size, against the reset
+view alone and the true context): the results page, docs/results/randomised.md.
 """
 
 from __future__ import annotations

@@ -24,13 +24,9 @@ another episode and gets the same actions). Each episode:
    * a candidate is accepted when it explains every half-cycle seen (a second probe checks the
      first), else refined on all of them; the least residual wins.
 
-   Measured on held-out entries, the true context's residual is the float32 rounding of the
-   observation (~1e-7) and the fit returns it to ~1e-8 (l0 to ~1e-7 relative); the residual
-   surface is piecewise smooth with basins as small as 3e-4 in tan_alpha and the gap (slips
-   switch on and off), hence the many starts. Smaller probes slip fewer sliders and fit more
-   often (one probe fitted 38 of 40 entries at 2A = 2.5e-4 and 5e-4, 34 at 1e-3, 31 at 2e-3),
-   but at 2.5e-4 a few wrong contexts also fit (fewer slips, less information).
-   If no slider slipped (a chain settled by a contraction, then dilated), the data give l0 and
+   The true context's residual is the float32 rounding of the observation; the residual surface
+   is piecewise smooth with small basins (slips switch on and off), hence the many starts
+   (measurements by probe size: the design notes). If no slider slipped (a chain settled by a contraction, then dilated), the data give l0 and
    an inequality only: the next probe is twice as large (up to ``max_probes`` probes).
 3. **Plan.** ``SimulatorPlanner``'s one- and two-swing search, run on a private copy of the env
    whose state is the reconstruction above under the identified context (positions from the
@@ -45,15 +41,13 @@ another episode and gets the same actions). Each episode:
 
 Two stops bound what a wrong model can cost: if the reconstruction is not at rest under the
 estimate (a slider's force above mu_s cos(alpha) by more than 1e-6 of it) the estimate is taken
-to be wrong and it swings 2A = 0 from then on (that tolerance is tighter than the float32
-rounding of large tensions, ~1e-6 in a force: measured, 3 of 384 held-out position states stop
-there with the right context after a landing swing fell short); and once ``heat_cap`` (30e-3, about four landing swings) is spent
-it does the same. Both are failures that cost little heat, instead of 200 swings on a wrong model.
+to be wrong and it swings 2A = 0 from then on (a tolerance tighter than the float32 rounding of
+large tensions: the failures this causes are on the results page); and once ``heat_cap``
+(30e-3, about four landing swings) is spent it does the same. Both are failures that cost little heat, instead of 200 swings on a wrong model.
 
 This is not a learned agent: it is the system-identification baseline a control engineer would
-write first, and it says what an observation-only policy can reach. Its cost is compute: ~1-2 s
-per episode (the grids and the planner's ~10^3 simulated half-cycles), up to ~8 s with the fine
-grid.
+write first, and it says what an observation-only policy can reach. Its cost is compute (the
+grids and the planner's ~10^3 simulated half-cycles per episode; measured on the results page).
 """
 
 from __future__ import annotations

@@ -63,7 +63,7 @@ def convert_dir(directory, trust_pickle: bool = False, log=print) -> dict:
         kw = {k: v for k, v in run["env_kwargs"].items() if k != "bank_file"}
         venv = SB3VecEnv.from_id(task_spec(args["task"]).env_id, 1, **kw)
         if args.get("probe") is not None:
-            from .probe_first import ProbeFirstVecEnv
+            from ..probe_first import ProbeFirstVecEnv
 
             venv = ProbeFirstVecEnv(venv, args["probe"], venv.venv.two_amp_max)
         old = load_vecnormalize(pkl, venv, trust_pickle=True)

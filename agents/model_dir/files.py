@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 from pathlib import Path
+
+from slider_env.benchmark.reference import atomic_write
 
 MANIFEST = "run.json"
 NORM_FILE = "vecnormalize.json"
@@ -70,14 +71,4 @@ def parse_json(data: bytes, where: str):
 
 def write_atomic(path, text: str) -> None:
     """``text`` into ``path`` through a temporary file renamed over it (never a truncated file)."""
-    p = Path(path)
-    tmp = p.with_name(p.name + ".tmp")
-    try:
-        with open(tmp, "w") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, p)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    atomic_write(path, text.encode())
