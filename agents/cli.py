@@ -4,12 +4,15 @@
 Every argument is checked before any work (one-line ``ValueError``: exit status 2, and the
 directories the checks created are removed again when the command fails). Nothing is written
 into the current directory unless asked: outputs go to ``--out``, by default under
-``slider-chain-out/``.
+``slider-chain-out/``. No command replaces another command's output unless ``--force``, nor
+writes into a directory another process is writing (``outputs``: a lock, a one-line refusal
+naming that process), and the result files are written atomically.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import glob
 import json
 import sys
@@ -17,10 +20,12 @@ import sys
 from slider_env.checks import check_int, check_output_dir, check_seed
 from slider_env.cli import main as slider_main
 from slider_env.envs.slider_chain import ENV_KWARGS
+from slider_env.envs.vector import MAX_NUM_ENVS
 
 from . import TASKS, config, registry, task_spec
 from .demo import register as register_demo
 from .grid import register as register_grid
+from .outputs import DirectoryLock
 
 
 def check_train_args(a) -> None:
@@ -31,10 +36,10 @@ def check_train_args(a) -> None:
     if a.total_timesteps is not None:
         check_int("--timesteps", a.total_timesteps, 1, 10**12)
     if a.num_envs is not None:
-        check_int("--num-envs", a.num_envs, 1, 4096)
+        check_int("--num-envs", a.num_envs, 1, MAX_NUM_ENVS)
     check_seed("--seed", a.seed)
     check_int("--eval-freq", a.eval_freq, 0)
-    check_int("--eval-envs", a.eval_envs, 1, 4096)
+    check_int("--eval-envs", a.eval_envs, 1, MAX_NUM_ENVS)
     check_int("--n-eval-episodes", a.n_eval_episodes, 1, 100_000)
     if a.n_eval_episodes % a.eval_envs:
         raise ValueError(f"--eval-envs ({a.eval_envs}) must divide --n-eval-episodes ({a.n_eval_episodes}) "
@@ -81,6 +86,9 @@ def _cmd_evaluate(a) -> int:
     check_int("--n-boot", a.n_boot, 100, 1_000_000)
     check_int("--replicas", a.replicas, 1, 100)
     if a.curves:
+        if a.policy:
+            raise ValueError("--curves plots learning curves and evaluates no policy: give --curves or --policy, "
+                             "not both")
         return _curves(a)
     from .evaluate import check_policy_spec, evaluate
 
@@ -184,23 +192,23 @@ def register_leak(sub) -> None:
     """``slider-chain leak``: ``leak.leak_report`` of tasks, as one markdown table."""
 
     def cmd(a) -> int:
-        from pathlib import Path
-
-        from .leak import TARGETS, leak_report, markdown
+        from .leak import TARGETS, check_report_dir, leak_report, markdown, write_report
 
         check_int("--n-train", a.n_train, 10, 10**6)
-        if a.out:
-            check_output_dir("--out", a.out)
         amp = set(a.task if a.amplitude == [] else a.amplitude or ())
         if amp - set(a.task):
             raise ValueError(f"--amplitude names tasks not given with --task: {sorted(amp - set(a.task))}")
-        reps = [leak_report(t, a.n_train, TARGETS if t in amp else ("two_amp_critical",), a.workers,
-                            progress=not a.quiet) for t in a.task]
-        text = markdown(reps)
-        print(text)
+        which = {t: TARGETS if t in amp else ("two_amp_critical",) for t in a.task}
         if a.out:
-            (Path(a.out) / "leak.md").write_text(text + "\n")
-            (Path(a.out) / "leak.json").write_text(json.dumps(reps, indent=1))
+            check_output_dir("--out", a.out)
+        with DirectoryLock(a.out, "--out") if a.out else contextlib.nullcontext():
+            if a.out:
+                check_report_dir(a.out, [(t, a.n_train, which[t]) for t in a.task], a.force)
+            reps = [leak_report(t, a.n_train, which[t], a.workers, progress=not a.quiet) for t in a.task]
+            text = markdown(reps)
+            print(text)
+            if a.out:
+                write_report(a.out, reps, text)
         return 0
 
     varying = _varying_tasks()
@@ -212,6 +220,8 @@ def register_leak(sub) -> None:
                         "tasks named (none named: every --task)")
     p.add_argument("--workers", type=int, default=None, help="processes of the per-state bound")
     p.add_argument("--out", default="", help="directory of leak.md and leak.json ('' for none)")
+    p.add_argument("--force", action="store_true",
+                   help="replace a report in --out of other measurements (other tasks, --n-train or targets)")
     p.add_argument("--quiet", action="store_true", help="no progress records")
     p.set_defaults(func=cmd)
 
@@ -227,7 +237,7 @@ def register_tune(sub) -> None:
         check_int("--timesteps", a.timesteps, 100, 10**9)
         check_seed("--seed", a.seed)
         check_output_dir("--out", a.out)
-        r = tune(a.algo, a.task, a.trials, a.timesteps, a.out, a.seed, a.observation)
+        r = tune(a.algo, a.task, a.trials, a.timesteps, a.out, a.seed, a.observation, force=a.force)
         print(f"best trial {r['best']['trial']}: score {r['best']['score']:.5f}; wrote {r['file']}")
         return 0
 
@@ -238,7 +248,9 @@ def register_tune(sub) -> None:
     p.add_argument("--trials", type=int, default=6)
     p.add_argument("--timesteps", type=int, default=20_000)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", default=f"{config.OUT_ROOT}/tune")
+    p.add_argument("--out", default=f"{config.OUT_ROOT}/tune",
+                   help="directory of study.json, best.yml and the trials' runs (a study there is not resumed)")
+    p.add_argument("--force", action="store_true", help="replace the study that --out holds")
     p.set_defaults(func=cmd)
 
 
@@ -246,22 +258,35 @@ def register_model(sub) -> None:
     """``slider-chain fit-model``: ``model_based.fit``."""
 
     def cmd(a) -> int:
-        from .model_based import fit
+        from . import components
+        from .model_based import N_TUNE, fit
 
-        check_int("--n-states", a.n_states, 10, 10**6)
+        n_train = len(components(a.task).start.banks["train"])
+        check_int("--n-states", a.n_states, 10, n_train)
         check_int("--episodes", a.episodes, 1, 1000)
+        if a.n_tune is None:
+            a.n_tune = min(N_TUNE, a.n_states)
+        check_int("--n-tune", a.n_tune, 1, a.n_states)
         if a.workers is not None:
             check_int("--workers", a.workers, 1, 4096)
-        r = fit(a.task, a.n_states, episodes=a.episodes, workers=a.workers, progress=not a.quiet)
+        r = fit(a.task, a.n_states, n_tune=a.n_tune, episodes=a.episodes, workers=a.workers, progress=not a.quiet,
+                force=a.force)
         s = r["search"]
         print(f"model-based agent of {a.task}: {r['n_samples']} samples; selected {json.dumps(s.best)} "
-              f"(train success {100 * s.best_success_rate:.1f} %, mean heat {1e3 * s.best_mean_heat:.3f}e-3)")
+              f"(on {a.n_tune} train entries: success {100 * s.best_success_rate:.1f} %, mean heat "
+              f"{1e3 * s.best_mean_heat:.3f}e-3)")
         return 0
 
     p = sub.add_parser("fit-model", help="collect data, fit and tune the model-based agent of a task")
     p.add_argument("--task", choices=_varying_tasks(), required=True)
     p.add_argument("--n-states", type=int, default=2048, help="first train entries of the data")
     p.add_argument("--episodes", type=int, default=6, help="random-amplitude episodes per entry")
+    p.add_argument("--n-tune", type=int, default=None,
+                   help="first train entries the policy's quantile (kappa) is selected on (default: 128, at most "
+                        "--n-states)")
+    p.add_argument("--force", action="store_true",
+                   help="fit again and replace the cached model of these arguments (a cached model file without "
+                        "its record is otherwise refused; a complete one reused)")
     p.add_argument("--workers", type=int, default=None, help="processes")
     p.add_argument("--quiet", action="store_true", help="no progress records")
     p.set_defaults(func=cmd)
@@ -288,7 +313,7 @@ def register_imitate(sub) -> None:
         check_output_dir("--out", a.out)
         r = imitate(a.task, a.out, a.n_states, a.dagger, a.seed, a.workers, progress=not a.quiet,
                     label_steps=a.label_steps, expert=a.expert, frame_stack=a.frame_stack, norm_obs=a.norm_obs,
-                    epochs=a.epochs)
+                    epochs=a.epochs, force=a.force)
         print(f"wrote {a.out}/model.zip ({r['imitation']['rounds'][-1]['n_samples']} labels, "
               f"{r['wall_s'] / 60:.1f} min)")
         return 0
@@ -308,7 +333,10 @@ def register_imitate(sub) -> None:
     p.add_argument("--epochs", type=int, default=None, help="passes over the data per fit (default imitate.EPOCHS, 200)")
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--workers", type=int, default=None)
-    p.add_argument("--out", default=f"{config.OUT_ROOT}/imitate")
+    p.add_argument("--out", default=f"{config.OUT_ROOT}/imitate",
+                   help="directory of the student (one holding another command's output is refused)")
+    p.add_argument("--force", action="store_true",
+                   help="replace what --out holds (a training run, another imitation) instead of refusing")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd)
 

@@ -90,7 +90,8 @@ class Args:
     """2A of a probing half-cycle forced at the start of every episode, the observation then the
     last two views (agents/probe_first.py); None: the plain env"""
     out: str = f"{OUT_ROOT}/run"
-    """run directory: model.zip, vecnormalize.json, run.json, config.json, tb/, checkpoints/, eval/, best/"""
+    """run directory: model.zip, vecnormalize.json, run.json, config.json, tb/, checkpoints/, eval/, best/;
+    locked while the run writes there (a second train of it is refused, naming this one's pid)"""
     eval_freq: int = 10_000
     """evaluate on the eval bank every this many environment steps (0: never)"""
     eval_envs: int = 16

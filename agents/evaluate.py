@@ -51,6 +51,7 @@ import numpy as np
 
 from slider_env.benchmark import stats as S
 from slider_env.benchmark.protocol import SET_TITLES
+from slider_env.benchmark.reference import atomic_write
 from slider_env.benchmark.report import _h, markdown_table
 from slider_env.benchmark.rollout import ACTION_NOISE
 from slider_env.benchmark.stats import N_BOOT
@@ -235,20 +236,27 @@ def evaluate(task: str, specs: list[str], out: str | None = None, n_states: int 
               "rows": [{k: r[k] for k in ("label", "spec", "kind", "info", "env_kwargs", "policies", "summary",
                                           "vs_ref", "gap", "outcomes", "episodes")} for r in rows]}
     if out:
-        o = Path(out)
-        o.mkdir(parents=True, exist_ok=True)
-        folder = Path(rows_dir) if rows_dir else o / f"{task}_rows"
-        entries = P.save_rows(folder, task, result["rows"], sets, replicas)
-        saved = {**{k: v for k, v in result.items() if k != "rows"}, "rows_dir": os.path.relpath(folder, o),
-                 "rows": [{**{k: v for k, v in r.items() if k not in ("outcomes", "episodes")}, "file": e["file"],
-                           "sha256": e["sha256"]}
-                          for r, e in zip(result["rows"], entries)]}
-        P.write_result(o / f"{task}{RESULT_SUFFIX}", saved)
-        (o / f"{task}_eval.json.gz").unlink(missing_ok=True)  # the single-file format this replaces
-        (o / f"{task}_table.md").write_text(table + "\n")
-        if plots:
-            plot_results(task, rows, sets, trace_index, o)
+        try:
+            _write_outputs(Path(out), task, result, table, sets, replicas, rows_dir)
+            if plots:
+                plot_results(task, rows, sets, trace_index, Path(out))
+        except OSError as e:  # a full disk or a read-only folder: one line (every file written atomically)
+            raise ValueError(f"--out {out}: cannot write {e.filename or out} ({e.strerror or e})") from None
     return result
+
+
+def _write_outputs(o: Path, task: str, result: dict, table: str, sets: dict, replicas: int, rows_dir) -> None:
+    """The rows' outcome files and index, ``<task>_eval.json`` and ``<task>_table.md``, each
+    written atomically (a full disk leaves the old file or none, never a truncated one)."""
+    o.mkdir(parents=True, exist_ok=True)
+    folder = Path(rows_dir) if rows_dir else o / f"{task}_rows"
+    entries = P.save_rows(folder, task, result["rows"], sets, replicas)
+    saved = {**{k: v for k, v in result.items() if k != "rows"}, "rows_dir": os.path.relpath(folder, o),
+             "rows": [{**{k: v for k, v in r.items() if k not in ("outcomes", "episodes")}, "file": e["file"],
+                       "sha256": e["sha256"]} for r, e in zip(result["rows"], entries)]}
+    P.write_result(o / f"{task}{RESULT_SUFFIX}", saved)
+    (o / f"{task}_eval.json.gz").unlink(missing_ok=True)  # the single-file format this replaces
+    atomic_write(o / f"{task}_table.md", (table + "\n").encode())
 
 
 #: The file name of an evaluation's result after its task: ``<task>_eval.json`` (its rows'

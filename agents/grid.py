@@ -19,7 +19,13 @@ resumable, on ``slider_env.parallel.parallel_map`` (local pool or Ray).
 * ``--models DIR`` copies each completed run's model.zip, vecnormalize.json, run.json and
   eval/*.npz to ``DIR/<run name>/``.
 * ``<out>/grid.json``: every run's status, the sum of their wall times over all invocations (one
-  core each: core-hours when nothing else shares the cores) and of their CPU times.
+  core each: core-hours when nothing else shares the cores) and of their CPU times (written
+  atomically).
+* Nothing is lost: ``<out>`` is locked while the grid runs (``outputs.DirectoryLock``: a second
+  ``train-grid`` into it is refused; each run's directory is locked by its ``train``); a seed
+  given twice is refused (one directory would be trained twice at once); before any run starts,
+  a run directory that holds another run, or a ``--models`` copy of another model, is refused
+  unless ``force`` (then replaced).
 """
 
 from __future__ import annotations
@@ -39,7 +45,17 @@ from slider_env.checks import check_int, check_output_dir, check_seed
 from slider_env.envs import banks as B
 from slider_env.parallel import parallel_map
 
-from .config import EVAL_START_VARYING, OUT_ROOT, Args, is_complete, latest_checkpoint
+from .config import (
+    EVAL_START_VARYING,
+    OUT_ROOT,
+    RUN_FILES,
+    Args,
+    check_run_dir,
+    is_complete,
+    latest_checkpoint,
+    recorded,
+)
+from .outputs import DirectoryLock, refusal, write_file
 
 #: (task, algo, observation) of the grid.
 GRID = (
@@ -93,31 +109,44 @@ def subset_bank_file(n_train: int, path: str | Path) -> Path:
     return path
 
 
-def _item(out, name, task, algo, obs, seed, timesteps, env_kwargs=None) -> dict:
+def _item(out, name, task, algo, obs, seed, timesteps, env_kwargs=None, force: bool = False) -> dict:
     return {"name": name, "args": {
         "algo": algo, "task": task, "observation": obs, "seed": int(seed), "out": str(Path(out) / name),
         "total_timesteps": timesteps, "env_kwargs": dict(env_kwargs or {}), "eval_freq": EVAL_FREQ, "eval_envs": 16,
         "n_eval_episodes": N_EVAL_EPISODES, "eval_bank": "eval", "eval_start": EVAL_START,
-        "checkpoint_freq": CHECKPOINT_FREQ, "resume": True, "progress_bar": False, "torch_threads": 1,
-        "numba_threads": 1}}
+        "checkpoint_freq": CHECKPOINT_FREQ, "resume": True, "force": bool(force), "progress_bar": False,
+        "torch_threads": 1, "numba_threads": 1}}
 
 
-def grid_items(out: str, seeds=SEEDS, only=(), timesteps: int | None = None, grid=GRID, pairs: bool = False) -> list[dict]:
+def check_seeds(seeds, flag: str = "--seeds") -> None:
+    """Each seed once (a seed is a run directory: given twice, one directory would be trained by two
+    processes at once)."""
+    seen = set()
+    for s in seeds:
+        if s in seen:
+            raise ValueError(f"{flag}: seed {s} is given twice (each seed is one run directory)")
+        seen.add(s)
+
+
+def grid_items(out: str, seeds=SEEDS, only=(), timesteps: int | None = None, grid=GRID, pairs: bool = False,
+               force: bool = False) -> list[dict]:
     """The grid's runs as picklable dicts (``config.Args`` fields), longest first; with
-    ``pairs`` the runs of ``PAIRS_GRID`` (seeds ``PAIRS_SEEDS``) after them."""
+    ``pairs`` the runs of ``PAIRS_GRID`` (seeds ``PAIRS_SEEDS``) after them; ``force``: each run
+    replaces another run its directory holds."""
+    check_seeds(seeds, "seeds")
     items = []
     for task, algo, obs in grid:
         for seed in seeds:
             name = run_name(task, algo, obs, seed)
             if not only or any(o in name for o in only):
-                items.append(_item(out, name, task, algo, obs, seed, timesteps))
+                items.append(_item(out, name, task, algo, obs, seed, timesteps, force=force))
     if pairs:
         for task, algo, obs, n in PAIRS_GRID:
             for seed in PAIRS_SEEDS:
                 name = f"{task}_{algo}_{obs}_pairs{n}_s{seed}"
                 if not only or any(o in name for o in only):
                     bank = str(Path(out) / "banks" / f"train{n}.npz")
-                    items.append(_item(out, name, task, algo, obs, seed, timesteps, {"bank_file": bank}))
+                    items.append(_item(out, name, task, algo, obs, seed, timesteps, {"bank_file": bank}, force))
     return items
 
 
@@ -171,30 +200,64 @@ def status(items: list[dict]) -> list[dict]:
     return rows
 
 
+#: The files ``copy_model`` copies (besides eval/*.npz).
+MODEL_FILES = ("model.zip", "vecnormalize.json", "run.json")
+
+
+def check_outputs(items: list[dict], models: str | None = None, force: bool = False) -> set:
+    """Before any run starts: each run directory that holds run files holds this run
+    (``config.check_run_dir``), and each ``models/<run name>/`` that holds model files holds a copy
+    of this run; else one-line ``ValueError``, unless ``force``. Returns the names of the runs
+    whose directories ``force`` replaces."""
+    from .train import planned_record
+
+    replaced = set()
+    for it in items:
+        out = Path(it["args"]["out"])
+        dst = Path(models) / it["name"] if models else None
+        theirs = dst is not None and any((dst / f).exists() for f in MODEL_FILES)
+        if not (theirs or any((out / f).exists() for f in RUN_FILES)):
+            continue
+        record = planned_record(Args(**it["args"]))
+        if check_run_dir(out, record, True, force):
+            replaced.add(it["name"])
+        if theirs and not force and recorded(dst) != record:
+            raise ValueError(refusal("--models", dst, "the files of another model"))
+    return replaced
+
+
 def copy_model(run_dir: str | Path, models_dir: str | Path) -> Path:
     """Copy a completed run's small files to ``models_dir/<run name>/``."""
     src, dst = Path(run_dir), Path(models_dir) / Path(run_dir).name
     (dst / "eval").mkdir(parents=True, exist_ok=True)
-    for f in ("model.zip", "vecnormalize.json", "run.json"):
-        shutil.copy2(src / f, dst / f)
-    for f in (src / "eval").glob("*.npz"):
-        shutil.copy2(f, dst / "eval" / f.name)
+    for a, b in [(src / f, dst / f) for f in MODEL_FILES] + [(f, dst / "eval" / f.name) for f in (src / "eval").glob("*.npz")]:
+        write_file(b, a.read_bytes())   # whole or not at all (a full disk)
+        shutil.copystat(a, b)
     return dst
 
 
 def run_grid(out: str, seeds=SEEDS, only=(), engine: str = "local", workers: int | None = 2,
              address: str | None = None, models: str | None = None, timesteps: int | None = None,
-             progress: bool | None = None, log=print, pairs: bool = False, grid: str = "v0") -> dict:
+             progress: bool | None = None, log=print, pairs: bool = False, grid: str = "v0",
+             force: bool = False) -> dict:
     """Run (or continue) every run of the grid (``GRIDS[grid]``) not completed yet; returns the
-    grid summary (also written to ``<out>/grid.json``)."""
-    items = grid_items(out, seeds, only, timesteps, GRIDS[grid], pairs=pairs)
+    grid summary (also written to ``<out>/grid.json``). ``out`` is locked meanwhile; a run
+    directory (or a ``models`` copy) of another run is refused before anything runs, unless
+    ``force`` (module docstring)."""
+    items = grid_items(out, seeds, only, timesteps, GRIDS[grid], pairs=pairs, force=force)
     if not items:
         raise ValueError(f"no run of the grid matches --only {list(only)}")
+    with DirectoryLock(out, "--out"):
+        replaced = check_outputs(items, models, force)
+        return _run(out, items, engine, workers, address, models, progress, log, replaced)
+
+
+def _run(out, items, engine, workers, address, models, progress, log, replaced) -> dict:
     for it in items:  # the pairs experiment's bank files, made once here (deterministic subsets)
         bf = it["args"]["env_kwargs"].get("bank_file")
         if bf:
             subset_bank_file(int(Path(bf).stem.removeprefix("train")), bf)
-    todo = [it for it in items if not is_complete(it["args"]["out"])]
+    todo = [it for it in items if it["name"] in replaced or not is_complete(it["args"]["out"])]
     log(f"grid: {len(items)} runs, {len(items) - len(todo)} completed, {len(todo)} to run "
         f"(engine {engine}, workers {workers})")
     Path(out).mkdir(parents=True, exist_ok=True)
@@ -230,9 +293,7 @@ def run_grid(out: str, seeds=SEEDS, only=(), engine: str = "local", workers: int
                "cpu_core_hours": sum(r["cpu_s"] or 0.0 for r in rows) / 3600.0,
                "this_invocation_wall_s": time.perf_counter() - t0, "engine": engine, "workers": workers,
                "failed": [str(r) for r in results if hasattr(r, "message")]}
-    tmp = Path(out) / "grid.json.tmp"
-    tmp.write_text(json.dumps(summary, indent=2))
-    os.replace(tmp, Path(out) / "grid.json")
+    write_file(Path(out) / "grid.json", json.dumps(summary, indent=2))
     return summary
 
 
@@ -254,12 +315,15 @@ def register(sub) -> None:
     p.add_argument("--pairs", action="store_true",
                    help="also the pairs experiment: SAC (full) on random_unjam trained on 512 training pairs only")
     p.add_argument("--list", action="store_true", help="print the status of every run and exit")
+    p.add_argument("--force", action="store_true",
+                   help="replace another run that a run directory holds, or another model's copy in --models")
     p.set_defaults(func=_cmd)
 
 
 def _cmd(a) -> int:
     for s in a.seeds:
         check_seed("--seeds", s)
+    check_seeds(a.seeds)
     check_int("--workers", a.workers, 1, 4096)
     if a.timesteps is not None:
         check_int("--timesteps", a.timesteps, 1, 10**12)
@@ -278,7 +342,7 @@ def _cmd(a) -> int:
     if a.models:
         check_output_dir("--models", a.models)
     s = run_grid(a.out, a.seeds, a.only, a.engine, a.workers, a.address, a.models, a.timesteps, pairs=a.pairs,
-                 grid=a.grid)
+                 grid=a.grid, force=a.force)
     print(f"grid: {s['n_completed']}/{s['n_runs']} runs completed, {s['core_hours']:.2f} run-hours of wall time "
           f"(one core each), {s['cpu_core_hours']:.2f} CPU core-hours in all; wrote {a.out}/grid.json")
     if s["failed"]:

@@ -16,6 +16,7 @@ import math
 from dataclasses import dataclass
 
 from slider_env.envs.slider_chain import ENV_KWARGS
+from slider_env.envs.vector import MAX_NUM_ENVS
 
 #: "ppo_lstm" is sb3-contrib's RecurrentPPO (the rl-baselines3-zoo name).
 ALGOS = ("ppo", "sac", "ppo_lstm")
@@ -237,7 +238,7 @@ HYPERPARAMS = {
 }
 #: Run settings of a section (not algorithm arguments) with their checks (``policy``,
 #: ``normalize``, ``env_kwargs``: ``check_hyperparams``).
-RUN_CHECKS = {"n_envs": _int(1, 4096), "n_timesteps": _int(1)}
+RUN_CHECKS = {"n_envs": _int(1, MAX_NUM_ENVS), "n_timesteps": _int(1)}
 
 
 def _expression(v, where: str):

@@ -32,7 +32,11 @@ each observation standardised first by the mean and variance of the behaviour-cl
 half-cycle, ~1e-3, is what the probing rule reads, and needs it). Saved as ``model.zip`` with its
 ``run.json`` (algo "ppo", the task, "frame_stack", the data's size, wall and CPU time, the files'
 digests: ``model_dir``; written after each round too, so that the round's student loads):
-``slider-chain evaluate --policy PATH/model.zip`` evaluates it like any trained model. The labels
+``slider-chain evaluate --policy PATH/model.zip`` evaluates it like any trained model. The output
+directory is locked while the imitation writes there (``outputs.DirectoryLock``), and one that
+holds another command's output (a training run, or an imitation of other arguments:
+``IMITATION_KEYS``, the task and the seed) is refused unless ``force`` (then that run's files are
+removed first); an imitation of the same arguments, finished or not, is replaced. The labels
 are computed on the local pool (``workers``) and not cached: a planner run costs its plans
 (``SimulatorPlanner``'s dense grids: ~1-3 s of simulation per plan); a rule's labels cost only
 its episodes.
@@ -50,7 +54,18 @@ from stable_baselines3 import PPO
 from slider_env.sb3 import SB3VecEnv
 
 from . import make_env, planner, registry, rollouts, searches, task_spec
-from .model_dir import NORM_FILE, PICKLE_FILE, save_vecnormalize, write_manifest
+from .config import RUN_FILES, clear_run_dir
+from .model_dir import (
+    MAX_JSON_BYTES,
+    NORM_FILE,
+    PICKLE_FILE,
+    parse_json,
+    read_bytes,
+    save_vecnormalize,
+    write_manifest,
+)
+from .model_dir.files import MANIFEST
+from .outputs import DirectoryLock, refusal, save_model
 
 NET = [128, 128]
 #: Half-cycles of each student episode labelled in a DAgger round.
@@ -59,6 +74,28 @@ EPOCHS = 200
 BATCH = 256
 LR = 1e-3
 EXPERTS = ("planner", "probe")
+#: The arguments that name an imitation (with the task and the seed) in its run.json's "imitation".
+IMITATION_KEYS = ("expert", "n_states", "dagger", "label_steps", "frame_stack", "norm_obs", "epochs")
+
+
+def foreign_output(out, task: str, seed: int, ident: dict) -> str | None:
+    """What ``out`` holds that is not an imitation of these arguments (``ident``: the values of
+    ``IMITATION_KEYS``), as a phrase; None if it holds no run's files or this imitation's."""
+    out = Path(out)
+    present = [f for f in RUN_FILES if (out / f).exists()]
+    if not present:
+        return None
+    try:
+        d = parse_json(read_bytes(out / MANIFEST, MAX_JSON_BYTES, "manifest"), str(out / MANIFEST))
+    except ValueError:
+        d = None
+    if not (isinstance(d, dict) and isinstance(d.get("imitation"), dict) and isinstance(d.get("args"), dict)):
+        return f"the output of another command, not an imitation ({', '.join(present)})"
+    mine = {"task": task, "seed": seed, **{k: ident[k] for k in IMITATION_KEYS}}
+    theirs = {"task": d["args"].get("task"), "seed": d["args"].get("seed"),
+              **{k: d["imitation"].get(k) for k in IMITATION_KEYS}}
+    diff = [k for k in mine if mine[k] != theirs[k]]
+    return f"another imitation (it differs in {', '.join(diff)})" if diff else None
 
 
 def expert_spec(task: str, expert: str, workers=None) -> dict | None:
@@ -179,10 +216,9 @@ def _fit(model: PPO, X: np.ndarray, y: np.ndarray, seed: int, epochs: int = EPOC
 
 def imitate(task: str, out: str, n_states: int = 512, dagger: int = 2, seed: int = 1, workers=None,
             progress: bool = False, log=print, label_steps: int = LABEL_STEPS, expert: str = "planner",
-            frame_stack: int = 1, norm_obs: bool = False, epochs: int = EPOCHS) -> dict:
-    """Behaviour cloning of ``expert``, then ``dagger`` DAgger rounds (module docstring)."""
-    from stable_baselines3.common.vec_env import VecFrameStack
-
+            frame_stack: int = 1, norm_obs: bool = False, epochs: int = EPOCHS, force: bool = False) -> dict:
+    """Behaviour cloning of ``expert``, then ``dagger`` DAgger rounds (module docstring); ``out``
+    locked meanwhile, and refused if it holds another command's output, unless ``force``."""
     from slider_env.checks import check_int
 
     check_int("label_steps", label_steps, 1, 10**6)
@@ -190,6 +226,24 @@ def imitate(task: str, out: str, n_states: int = 512, dagger: int = 2, seed: int
     check_int("epochs", epochs, 1, 10**5)
     if not isinstance(norm_obs, bool):
         raise ValueError(f"norm_obs must be a bool, got {norm_obs!r}")
+    if expert not in EXPERTS:
+        raise ValueError(f"expert must be one of {EXPERTS}, got {expert!r}")
+    ident = {"expert": expert, "n_states": n_states, "dagger": dagger, "label_steps": label_steps,
+             "frame_stack": frame_stack, "norm_obs": norm_obs, "epochs": epochs}
+    with DirectoryLock(out, "--out"):
+        why = foreign_output(out, task, seed, ident)
+        if why is not None:
+            if not force:
+                raise ValueError(refusal("--out", out, why))
+            clear_run_dir(out)
+        return _imitate(task, out, n_states, dagger, seed, workers, progress, log, label_steps, expert, frame_stack,
+                        norm_obs, epochs, ident)
+
+
+def _imitate(task, out, n_states, dagger, seed, workers, progress, log, label_steps, expert, frame_stack, norm_obs,
+             epochs, ident) -> dict:
+    from stable_baselines3.common.vec_env import VecFrameStack
+
     spec_e = expert_spec(task, expert, workers)
     torch.manual_seed(seed)
     torch.set_num_threads(1)
@@ -212,19 +266,22 @@ def imitate(task: str, out: str, n_states: int = 512, dagger: int = 2, seed: int
                 "env_kwargs": {}, "frame_stack": frame_stack}
 
     def save(content: dict) -> dict:
-        """The student, its statistics and its manifest (``model_dir``)."""
-        model.save(o / "model.zip")
+        """The student, its statistics and its manifest (``model_dir``), each written atomically."""
+        save_model(model, o / "model.zip")
         files = {"model": o / "model.zip"}
-        if vn is not None:
-            save_vecnormalize(vn, o / NORM_FILE)
-            files["vecnormalize"] = o / NORM_FILE
-        else:  # a directory's earlier run must not lend its statistics to this student
-            (o / NORM_FILE).unlink(missing_ok=True)
-        (o / PICKLE_FILE).unlink(missing_ok=True)
-        return write_manifest(o / "run.json", content, files, indent=1)
+        try:
+            if vn is not None:
+                save_vecnormalize(vn, o / NORM_FILE)
+                files["vecnormalize"] = o / NORM_FILE
+            else:  # a directory's earlier run must not lend its statistics to this student
+                (o / NORM_FILE).unlink(missing_ok=True)
+            (o / PICKLE_FILE).unlink(missing_ok=True)
+            return write_manifest(o / MANIFEST, content, files, indent=1)
+        except OSError as e:
+            raise ValueError(f"cannot write {str(e.filename or o)!r} ({e.strerror or e})") from None
 
     for r in range(1, dagger + 1):
-        save({**identity, "completed": False})
+        save({**identity, "imitation": dict(ident), "completed": False})
         Fr, yr = _labels(task, entries, str(o / "model.zip"), workers, progress,
                          f"imitate: DAgger round {r}, the student's episodes labelled ({task})", label_steps,
                          spec_e, frame_stack)

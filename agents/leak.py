@@ -14,16 +14,26 @@ R^2 ~ 0.99; with settled starts (v1) those views are the same for every context.
 R^2 is the information a learner can honestly use.
 
     slider-chain leak --task random_unjam_v1 --n-train 2048
+
+``write_report`` writes ``leak.md`` and ``leak.json`` (``REPORT_FILES``) atomically; a folder that
+holds a report of other measurements (other tasks, sizes or targets: ``report_id``), or files
+that do not say what they measured, is refused unless ``force`` (``check_report_dir``).
 """
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import numpy as np
 
 from . import TASKS, components, fits, rollouts, searches, task_spec
+from .outputs import refusal, write_file
 
 VIEWS = ("partial", "full without tensions", "tensions", "full")
 TARGETS = ("two_amp_critical", "unjam_amplitude")
+#: What ``write_report`` writes: the table, then the reports (the record of what was measured).
+REPORT_FILES = ("leak.md", "leak.json")
 
 
 def unjam_task_of(task: str) -> str:
@@ -100,3 +110,44 @@ def markdown(reports: list[dict]) -> str:
               "entries; targets: log 2A* of the context, log of the per-state best unjam amplitude. A view that is "
               "the same for every entry predicts the training folds' mean (R² <= 0)."]
     return "\n".join(lines)
+
+
+# ---------------------------------------------------------------------------------- the report's files
+def report_id(measured) -> list:
+    """What a report measured: sorted (task, n_train, targets) of ``leak_report`` dicts, or of
+    (task, n_train, targets) triples."""
+    out = []
+    for m in measured:
+        if isinstance(m, dict):
+            m = (m["task"], m["n_train"], tuple(m["r2"]))
+        task, n, which = m
+        out.append((task, n, tuple(sorted(which))))
+    return sorted(out)
+
+
+def check_report_dir(out, measured, force: bool = False, flag: str = "--out") -> None:
+    """Refuse (``ValueError``, one line) a folder whose report is not of ``measured`` (``report_id``),
+    unless ``force``; a folder without a report, or with one of the same measurements, passes."""
+    out = Path(out)
+    present = [f for f in REPORT_FILES if (out / f).exists()]
+    if not present or force:
+        return
+    try:
+        reps = json.loads((out / "leak.json").read_text())
+        if not (isinstance(reps, list) and reps and all(isinstance(r, dict) and isinstance(r.get("r2"), dict)
+                                                        for r in reps)):
+            raise TypeError("not a list of reports")
+        old = report_id(reps)
+    except (OSError, ValueError, TypeError, KeyError):
+        raise ValueError(refusal(flag, out, f"{' and '.join(present)} that do not say what they measured")) from None
+    if old != report_id(measured):
+        what = "; ".join(f"{t}, n_train {n}, {' and '.join(w)}" for t, n, w in old)
+        raise ValueError(refusal(flag, out, f"a leak report of other measurements (leak.json: {what})"))
+
+
+def write_report(out, reports: list, text: str) -> list:
+    """``leak.json`` (the reports), then ``leak.md`` (``text``), each written atomically; the paths."""
+    out = Path(out)
+    write_file(out / "leak.json", json.dumps(reports, indent=1))
+    write_file(out / "leak.md", text + "\n")
+    return [out / "leak.json", out / "leak.md"]

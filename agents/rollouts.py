@@ -11,8 +11,15 @@ entry: "outcomes" (success, heat and half-cycles of a list of policy specs' epis
 ``cache_dir()/<job>/`` named by the hash of the job, the env id, its registration and env
 kwargs, the bank, the state's bits (``Bank.fingerprint``), the payload (policy specs, with a
 model file's digest) and the exact solver's version: neither results nor keys depend on the
-chunking or the number of workers. A cached result is validated on read (fields, lengths,
-types, finite values) and recomputed if it fails; ``use_cache=False`` only skips reading.
+chunking or the number of workers. A file holds ``{"key": <its cache key>, "sha256": <the
+SHA-256 of the result's canonical JSON>, "record": <the result>}`` (``seal``), written
+atomically. On read (``_read``) the key must be the file's own (a result copied from another
+state's file is refused), the checksum must match the result (a changed value, however
+plausible, is refused) and the result must have its job's fields, lengths, types and finite
+values (``_valid``); a file that fails, or one of the earlier format without a checksum, is
+recomputed, with one ``AgentCacheWarning`` per call naming how many and the first. The checksum
+guards against damage and mistakes (an edited, truncated or misplaced file), not against
+someone who recomputes it: the cache is the user's own. ``use_cache=False`` only skips reading.
 """
 
 from __future__ import annotations
@@ -21,6 +28,7 @@ import hashlib
 import json
 import math
 import os
+import warnings
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Sequence
@@ -160,12 +168,43 @@ def _valid(job: str, rec, index: int, payload) -> bool:
             and all(_real(rec[k]) for k in ("work", "dissipation", "displacement")))
 
 
-def _read(path: Path, job: str, index: int, payload):
+class AgentCacheWarning(UserWarning):
+    """Cached per-state results were damaged, altered, misplaced or of an earlier format, and are
+    being recomputed."""
+
+
+def _canonical(rec) -> bytes:
+    return json.dumps(rec, sort_keys=True, separators=(",", ":")).encode()
+
+
+def seal(key: str, rec) -> str:
+    """The cache file's text of result ``rec`` under ``key`` (module docstring)."""
+    return json.dumps({"key": key, "sha256": hashlib.sha256(_canonical(rec)).hexdigest(), "record": rec})
+
+
+def _read(path: Path, job: str, index: int, payload) -> tuple:
+    """(the cached result, None) if ``path`` holds a sound one (module docstring), else (None,
+    why: None for a missing file, else what is wrong with it)."""
     try:
-        rec = json.loads(path.read_text())
-    except (OSError, ValueError):
-        return None
-    return rec if _valid(job, rec, index, payload) else None
+        text = path.read_text()
+    except FileNotFoundError:
+        return None, None
+    except OSError as e:
+        return None, f"unreadable ({e.strerror or e})"
+    try:
+        d = json.loads(text)
+    except ValueError:
+        return None, "not JSON (truncated?)"
+    if not (isinstance(d, dict) and set(d) == {"key", "sha256", "record"}):
+        return None, "of an earlier format, without a checksum" if isinstance(d, dict) and "key" not in d \
+            else "not a sealed record"
+    if d["key"] != path.stem:
+        return None, f"the record of another key ({str(d['key'])[:20]!r})"
+    if hashlib.sha256(_canonical(d["record"])).hexdigest() != d["sha256"]:
+        return None, "its checksum does not match its record (altered)"
+    if not _valid(job, d["record"], index, payload):
+        return None, "a record without its job's fields, lengths, types or finite values"
+    return d["record"], None
 
 
 def _state_chunk(item) -> list:
@@ -187,11 +226,12 @@ def _state_chunk(item) -> list:
                 return policies[k]
 
             out.append(JOBS[job](env, bank, i, payload, policy))
+            tmp = f"{path}.{os.getpid()}.tmp"
             try:
-                Path(f"{path}.{os.getpid()}.tmp").write_text(json.dumps(out[-1]))
-                os.replace(f"{path}.{os.getpid()}.tmp", path)
-            except OSError:
-                pass  # a read-only cache: the result is still returned
+                Path(tmp).write_text(seal(Path(path).stem, out[-1]))
+                os.replace(tmp, path)
+            except OSError:  # a read-only or full cache: the result is still returned
+                Path(tmp).unlink(missing_ok=True)
         return out
     finally:
         for env in envs.values():
@@ -211,7 +251,13 @@ def state_results(job: str, task: str, requests: Sequence[tuple], workers=None, 
             raise ValueError(f"bank {bank!r} has entries 0..{len(b) - 1}, not {i!r}")
         reqs.append((bank, int(i), payload, dict(env_kwargs or {})))
         paths.append(d / f"{cache_key(job, spec.env_id, spec.kwargs, reqs[-1][3], bank, b.fingerprint([i]), payload)}.json")
-    out = [_read(p, job, r[1], r[2]) if use_cache else None for p, r in zip(paths, reqs)]
+    read = [_read(p, job, r[1], r[2]) if use_cache else (None, None) for p, r in zip(paths, reqs)]
+    out = [r for r, _ in read]
+    bad = [(p, why) for p, (_, why) in zip(paths, read) if why is not None]
+    if bad:
+        warnings.warn(f"{len(bad)} cached {job} result(s) in {str(bad[0][0].parent)!r} are damaged, altered or of "
+                      f"an earlier format (first: {bad[0][0].name}: {bad[0][1]}); recomputing them",
+                      AgentCacheWarning, stacklevel=2)
     todo = [k for k, r in enumerate(out) if r is None]
     if todo:
         w = agent_workers(workers)

@@ -9,6 +9,9 @@ What ``train`` does:
 1. Hyperparameters: the task's file (``config.hyperparams_path``) or ``hyperparams``, then
    ``overrides`` on top (``lin_<x>``: a linear schedule from x to 0); the run's record
    (``config.run_record``) is checked against what ``out`` holds (``config.check_run_dir``).
+   The directory is locked while the run writes there (``outputs.DirectoryLock``): a second
+   ``train`` of it, ``resume`` or not, is refused naming the first one's pid; the kernel
+   releases the lock when that process ends, however it ends.
 2. The training env: the native batched vector env through ``SB3VecEnv`` on the "train" bank,
    in ``VecMonitor`` and ``VecNormalize``; the model is built before anything is written (a value
    its constructor refuses is a one-line ``ValueError``).
@@ -119,6 +122,7 @@ from .model_dir import (
     save_vecnormalize,
     write_manifest,
 )
+from .outputs import DirectoryLock, save_model, write_file
 from .sb3_policy import (  # noqa: F401
     SB3Policy,
     algo_of,
@@ -183,8 +187,17 @@ def make_eval_env(task: str, num_envs: int, env_kwargs: dict, normalize: dict, b
 
 # ---------------------------------------------------------------------------------- train
 def train(args: Args) -> dict:
-    """Train one model; returns the run summary written to ``<out>/run.json``."""
-    # -- arguments, hyperparameters and the run directory
+    """Train one model; returns the run summary written to ``<out>/run.json``. The run directory
+    is locked while the run writes there (``outputs.DirectoryLock``: a second ``train`` of the same
+    directory, ``--resume`` or not, is refused naming this process's pid)."""
+    with DirectoryLock(args.out, "--out"):
+        return _train(args)
+
+
+def _resolve(args: Args) -> dict:
+    """The arguments checked and resolved: the hyperparameter file and its section with the
+    overrides (``raw``), run settings and algorithm kwargs, the env kwargs, the budget and the
+    run's record (``config.run_record``), before anything is built or written."""
     if args.algo not in ALGOS:
         raise ValueError(f"algo must be one of {ALGOS}, got {args.algo!r}")
     spec = task_spec(args.task)
@@ -224,9 +237,24 @@ def train(args: Args) -> dict:
         from .probe_policies import check_probe
 
         check_probe(args.probe, components(args.task, env_kwargs).action.two_amp_max)
+    return {"args": args, "spec": spec, "hp_file": hp_file, "raw": raw, "run": run, "algo_kwargs": algo_kwargs,
+            "num_envs": num_envs, "total": total, "env_kwargs": env_kwargs,
+            "record": run_record(args, env_id, env_kwargs, raw)}
+
+
+def planned_record(args: Args) -> dict:
+    """The record a run of ``args`` keeps in its directory (``check_run_dir`` compares it)."""
+    return _resolve(args)["record"]
+
+
+def _train(args: Args) -> dict:
+    # -- arguments, hyperparameters and the run directory
+    r = _resolve(args)
+    args, spec, hp_file, raw, run, algo_kwargs = (r[k] for k in ("args", "spec", "hp_file", "raw", "run", "algo_kwargs"))
+    num_envs, total, env_kwargs, record = r["num_envs"], r["total"], r["env_kwargs"], r["record"]
+    env_id = spec.env_id
     gamma = float(algo_kwargs.get("gamma", 0.99))
     out = Path(args.out)
-    record = run_record(args, env_id, env_kwargs, raw)
     replace = check_run_dir(out, record, args.resume, args.force)
     if args.resume and not replace and is_complete(out):
         done = run_summary(out)
@@ -278,7 +306,7 @@ def train(args: Args) -> dict:
     if replace:
         clear_run_dir(out)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "config.json").write_text(json.dumps(record, indent=2))
+    write_file(out / "config.json", json.dumps(record, indent=2))
 
     # -- callbacks: evaluation on the eval bank, checkpoints (the progress bar is learn's)
     identity = {"args": asdict(args), "env_id": env_id, "env_kwargs": env_kwargs, "record": record}
@@ -360,10 +388,13 @@ def train(args: Args) -> dict:
                                 "mean_reward": float(np.mean(cb.evaluations_results[-1])),
                                 "mean_heat": float(np.mean(cb.heat_history[-1])),
                                 "success_rate": float(np.mean(cb.success_history[-1]))}
-    model.save(out / "model.zip")
-    save_vecnormalize(env, out / NORM_FILE)
-    (out / PICKLE_FILE).unlink(missing_ok=True)   # an earlier version's statistics of this run
-    summary = write_manifest(out / "run.json", summary, {"model": out / "model.zip", "vecnormalize": out / NORM_FILE})
+    save_model(model, out / "model.zip")
+    try:
+        save_vecnormalize(env, out / NORM_FILE)
+        (out / PICKLE_FILE).unlink(missing_ok=True)   # an earlier version's statistics of this run
+        summary = write_manifest(out / "run.json", summary, {"model": out / "model.zip", "vecnormalize": out / NORM_FILE})
+    except OSError as e:
+        raise ValueError(f"cannot write {str(e.filename or out)!r} ({e.strerror or e})") from None
     env.close()
     eval_env.close()
     return summary

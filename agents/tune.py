@@ -10,16 +10,23 @@ the best possible 1, so that a cheaper but failing policy never wins. Optuna's T
 trials in order in this process (one core each: the caller's NUMBA/torch threads). The study
 (every trial's values and score) goes to ``<out>/study.json`` and the best values to
 ``<out>/best.yml``, a hyperparameter file usable with ``slider-chain train --hyperparams`` and
-rl-zoo3's ``-conf``.
+rl-zoo3's ``-conf``; each trial's run in ``<out>/trial<n>/``.
+
+A study is not resumed: Optuna's study lives in this process only, so a second ``tune`` into a
+directory that holds a study (study.json, best.yml or trial directories) is refused, unless
+``force``: then those files are removed first and the new study replaces the old one. ``out`` is
+locked while the study runs (``outputs.DirectoryLock``); its files are written atomically.
 """
 
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 from . import task_spec
-from .config import Args, hyperparams_path, load_hyperparams
+from .config import Args, clear_run_dir, hyperparams_path, load_hyperparams
+from .outputs import DirectoryLock, refusal, write_file
 
 #: The search space of each algorithm: name -> (kind, arguments).
 SPACES = {
@@ -62,20 +69,47 @@ def score(last_eval: dict) -> float:
     return float(last_eval["mean_heat"]) + (1.0 - float(last_eval["success_rate"]))
 
 
+def study_files(out) -> list[Path]:
+    """The files and trial directories of a study in ``out`` (what ``tune`` writes there)."""
+    out = Path(out)
+    if not out.is_dir():
+        return []
+    return sorted(p for p in out.iterdir() if p.name in ("study.json", "best.yml")
+                  or (p.is_dir() and re.fullmatch(r"trial\d+", p.name)))
+
+
 def tune(algo: str, task: str, trials: int, timesteps: int, out: str, seed: int = 0, observation: str = "full",
-         log=print) -> dict:
+         log=print, force: bool = False) -> dict:
+    """Run the study (module docstring); ``out`` holding a study is refused unless ``force``."""
+    if algo not in SPACES:
+        raise ValueError(f"algo must be one of {tuple(SPACES)}, got {algo!r}")
+    with DirectoryLock(out, "--out"):
+        old = study_files(out)
+        if old and not force:
+            raise ValueError(refusal("--out", out, f"a tuning study ({', '.join(p.name for p in old)}); a study "
+                                                  "is not resumed"))
+        for p in old:
+            if p.is_dir():
+                clear_run_dir(p)
+                try:
+                    p.rmdir()
+                except OSError:
+                    pass  # holds files that are not a run's: kept (the new trial's run replaces its run files)
+            else:
+                p.unlink()
+        return _study(algo, task, trials, timesteps, Path(out), seed, observation, log)
+
+
+def _study(algo: str, task: str, trials: int, timesteps: int, out_dir: Path, seed: int, observation: str,
+           log) -> dict:
     import optuna
     import yaml
 
     from .train import train
 
-    if algo not in SPACES:
-        raise ValueError(f"algo must be one of {tuple(SPACES)}, got {algo!r}")
     spec = task_spec(task)
     base_file = hyperparams_path(algo, task, observation)
     base = load_hyperparams(base_file, spec.env_id)
-    out_dir = Path(out)
-    out_dir.mkdir(parents=True, exist_ok=True)
     records = []
 
     def objective(trial):
@@ -90,7 +124,7 @@ def tune(algo: str, task: str, trials: int, timesteps: int, out: str, seed: int 
                         "last_eval": run["last_eval"], "wall_s": run["wall_s"]})
         log(f"  trial {trial.number}: score {s:.5f} (heat {1e3 * run['last_eval']['mean_heat']:.3f}e-3, success "
             f"{100 * run['last_eval']['success_rate']:.1f} %) {values}")
-        (out_dir / "study.json").write_text(json.dumps(records, indent=1))
+        write_file(out_dir / "study.json", json.dumps(records, indent=1))
         return s
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
@@ -100,5 +134,5 @@ def tune(algo: str, task: str, trials: int, timesteps: int, out: str, seed: int 
     hp = {**base, **best["overrides"]}
     text = (f"# {algo.upper()} on {spec.env_id}: the task's file ({base_file.name}) with the best of {trials} Optuna "
             f"trials of {timesteps} steps (slider-chain tune; study.json beside it)\n")
-    (out_dir / "best.yml").write_text(text + yaml.safe_dump({spec.env_id: hp}, sort_keys=False))
+    write_file(out_dir / "best.yml", text + yaml.safe_dump({spec.env_id: hp}, sort_keys=False))
     return {"best": best, "trials": records, "file": str(out_dir / "best.yml")}

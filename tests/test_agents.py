@@ -244,8 +244,10 @@ def test_grid_and_curves_check_their_arguments_up_front(tmp_path, capsys, monkey
 # ---------------------------------------------------------------------------------- caches
 def test_episode_cache_is_per_state_validated_and_independent_of_workers(tmp_path):
     """Each state's episode is one cache file named by what it depends on (not by the chunking or
-    the number of workers); a damaged file (empty list, wrong length, NaN) is computed again."""
+    the number of workers); a damaged record (empty list, wrong length, NaN), even with a checksum
+    that matches it, is computed again."""
     from slider_chain_agents.evaluate import evaluate
+    from slider_chain_agents.rollouts import AgentCacheWarning, seal
 
     cache = tmp_path / "cache" / "episode"
     res = evaluate("unjam", ["fixed:0.0108", "eq11:1.1"], n_states=4, n_boot=100, plots=False)
@@ -255,15 +257,19 @@ def test_episode_cache_is_per_state_validated_and_independent_of_workers(tmp_pat
     again = evaluate("unjam", ["fixed:0.0108", "eq11:1.1"], n_states=4, n_boot=100, plots=False, workers=2)
     assert [r["episodes"] for r in again["rows"]] == [r["episodes"] for r in res["rows"]]
     assert {f: f.stat().st_mtime_ns for f in sorted(cache.glob("*.json"))} == stamps  # nothing recomputed
-    bad = {files[0]: "[]", files[1]: json.dumps({**json.loads(files[1].read_text()), "two_amp": []}),
-           files[2]: json.dumps({**json.loads(files[2].read_text()), "heat": float("nan")})}
+    def record(f):
+        return json.loads(f.read_text())["record"]
+
+    bad = {files[0]: seal(files[0].stem, []), files[1]: seal(files[1].stem, {**record(files[1]), "two_amp": []}),
+           files[2]: seal(files[2].stem, {**record(files[2]), "heat": float("nan")})}
     for f, text in bad.items():
         f.write_text(text)
-    third = evaluate("unjam", ["fixed:0.0108", "eq11:1.1"], n_states=4, n_boot=100, plots=False)
+    with pytest.warns(AgentCacheWarning, match="3 cached episode result"):
+        third = evaluate("unjam", ["fixed:0.0108", "eq11:1.1"], n_states=4, n_boot=100, plots=False)
     assert [r["episodes"] for r in third["rows"]] == [r["episodes"] for r in res["rows"]]
     assert third["rows"][0]["summary"]["eval"]["n_states"] == 4
     for f in bad:
-        assert json.loads(f.read_text()) != [] and "NaN" not in f.read_text()
+        assert record(f) != [] and "NaN" not in f.read_text()
 
 
 def test_readme_evaluate_command_writes_outside_the_checkout_with_a_reference(tmp_path, capsys, monkeypatch):

@@ -338,3 +338,21 @@ def test_legacy_damage_is_detected_without_a_manifest(legacy):
             run_sweep(Sweep.grid([0.021], seeds=[1], half_cycles=120, warmup=30, chunk=50, **SMALL),
                       legacy, workers=1, progress=False)
     assert all(c.ok for c in verify_store(legacy) if c.run_id == rid)
+
+
+def test_a_deleted_resume_state_chunk_is_reported_missing(tmp_path):
+    """A deleted chunk of the resume state reads as zeros: it is reported as missing (its file
+    was deleted), not as content that differs from the manifest."""
+    path = tmp_path / "m.zarr"
+    spec = small_sweep()[0]
+    with SweepStore(path, mode="a") as st:
+        w = st.prepare(spec)
+        for seg in iter_segments(w.spec):
+            w.commit(seg["start"], seg["n"], seg["rec"], seg["springs"], seg["state"])
+            if w.done >= 130:
+                break
+    run = path / "runs" / spec.run_id
+    slot = zarr.open_group(str(run), mode="r").attrs["state_slot"]
+    os.unlink(run / STATE / "c" / str(slot) / "0")
+    (c,) = [c for c in verify_store(path) if c.run_id == spec.run_id]
+    assert any(d.field == STATE and "missing" in d.what and "differs" not in d.what for d in c.damage), c.damage

@@ -29,6 +29,8 @@ from .render import Frame, require_plot_extra
 from .starts import BankStart
 from .tasks import Task, make_task
 
+#: Largest step count ``set_state`` accepts (far above any time limit: the registered ids' is 200).
+MAX_STATE_STEPS = 10**6
 #: Default largest peak-to-peak amplitude 2A_max of an action (the registrations of the
 #: randomised ids set their own).
 TWO_AMP_MAX_DEFAULT = 0.02
@@ -152,6 +154,11 @@ def adopt(env, c: Components) -> None:
         c.space, c.params, c.task, c.observer, c.action, c.start)
     env.two_amp_max = c.action.two_amp_max
     env.banks, env.default_bank = c.start.banks, c.start.default_bank
+
+
+def _finite(v) -> bool:
+    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_)) \
+        and math.isfinite(float(v))
 
 
 def reset_info(theta: float, has_success: bool) -> dict:
@@ -401,8 +408,13 @@ class SliderChainEnv(gym.Env[np.ndarray, np.ndarray]):
         Everything is validated before anything changes, with the rules of ``reset``: the keys,
         the context (in the space), the chain's state (shape (N,), finite, -1 < theta < 1, at
         rest for the context's physics, within the position range), the displacement (equal to
-        the chain's centre of mass minus the reset's, to 1e-6), the counters (steps >= 0, heat
-        >= 0, finite), the history's shape and the generator's state; ``ValueError`` otherwise.
+        the chain's centre of mass minus the reset's, to 1e-6), the counters (0 <= steps <=
+        ``MAX_STATE_STEPS``, heat >= 0, finite), the history's shape, the start (a set of the
+        env's banks with an index in it, "pinned" with a seed >= 0 where the context varies, or
+        "state" with index -1), the last step's record (``_last``: the half-cycle's record, or None
+        as a reset leaves it, always None at step 0; a finite reward; the info with the keys and
+        types every step returns) and the generator's state; one-line ``ValueError`` naming the
+        field otherwise.
         """
         if not isinstance(state, dict) or set(state) != self._STATE_KEYS:
             raise ValueError("set_state needs a dict returned by get_state (keys "
@@ -419,8 +431,9 @@ class SliderChainEnv(gym.Env[np.ndarray, np.ndarray]):
         if state["_heat_total"] < 0:
             raise ValueError(f"state['_heat_total'] must be >= 0, got {state['_heat_total']!r}")
         steps = state["_steps"]
-        if isinstance(steps, (bool, np.bool_)) or not isinstance(steps, (int, np.integer)) or steps < 0:
-            raise ValueError(f"state['_steps'] must be an integer >= 0, got {steps!r}")
+        if isinstance(steps, (bool, np.bool_)) or not isinstance(steps, (int, np.integer)) or \
+                not 0 <= steps <= MAX_STATE_STEPS:
+            raise ValueError(f"state['_steps'] must be an integer with 0 <= _steps <= {MAX_STATE_STEPS}, got {steps!r}")
         hist = np.asarray(state["_hist"])
         if hist.shape != self._hist.shape or hist.dtype.kind != "f" or not np.all(np.isfinite(hist)):
             raise ValueError(f"state['_hist'] must be a finite float array of shape {self._hist.shape}")
@@ -433,16 +446,10 @@ class SliderChainEnv(gym.Env[np.ndarray, np.ndarray]):
         if not abs(x - float(state["_x"])) <= 1e-6 * max(1.0, abs(x)):
             raise ValueError(f"state['_x'] = {state['_x']!r} is not the displacement of the state "
                              f"({x!r}: its centre of mass minus state['_xg0'])")
-        if not (state["start_bank"] is None or isinstance(state["start_bank"], str)):
-            raise ValueError(f"state['start_bank'] must be a set name or None, got {state['start_bank']!r}")
-        idx = state["start_index"]
-        if not (idx is None or (isinstance(idx, (int, np.integer)) and not isinstance(idx, (bool, np.bool_)))):
-            raise ValueError(f"state['start_index'] must be an integer or None, got {idx!r}")
+        self._check_start(state["start_bank"], state["start_index"])
         if not isinstance(state["_ready"], (bool, np.bool_)):
             raise ValueError(f"state['_ready'] must be True or False, got {state['_ready']!r}")
-        last = state["_last"]
-        if not (isinstance(last, tuple) and len(last) == 3 and isinstance(last[2], dict)):
-            raise ValueError("state['_last'] must be the (record, reward, info) tuple of get_state")
+        self._check_last(state["_last"], int(steps))
         rng = np.random.default_rng()
         try:
             rng.bit_generator.state = copy.deepcopy(state["np_random"])
@@ -455,6 +462,52 @@ class SliderChainEnv(gym.Env[np.ndarray, np.ndarray]):
         for k in self._EPISODE:
             setattr(self, k, copy.deepcopy(state[k]))
         self._hist = np.array(self._hist, dtype=np.float64)
+
+    def _check_start(self, bank, index) -> None:
+        """``start_bank`` / ``start_index`` of a state (``set_state``'s docstring)."""
+        if not (isinstance(bank, str) and (bank in self.banks or bank == "state"
+                                           or (bank == "pinned" and self.space.varies))):
+            names = tuple(self.banks) + (("pinned",) if self.space.varies else ()) + ("state",)
+            raise ValueError(f"state['start_bank'] must be one of {names}, got {bank!r}")
+        if isinstance(index, (bool, np.bool_)) or not isinstance(index, (int, np.integer)):
+            raise ValueError(f"state['start_index'] must be an integer, got {index!r}")
+        if bank == "state":
+            ok, rng = index == -1, "-1 (a given state)"
+        elif bank == "pinned":
+            ok, rng = 0 <= index < 2**63, "a state seed with 0 <= start_index < 2**63"
+        else:
+            ok, rng = 0 <= index < len(self.banks[bank]), f"0 <= start_index < {len(self.banks[bank])} (set {bank!r})"
+        if not ok:
+            raise ValueError(f"state['start_index'] must be {rng}, got {index!r}")
+
+    def _check_last(self, last, steps: int) -> None:
+        """``_last`` of a state: (record, reward, info) as ``reset`` (None, 0.0, info) or ``step``
+        leaves it (a state composed from a reset's copy, as a planner's snapshot, keeps None)."""
+        if not (isinstance(last, tuple) and len(last) == 3):
+            raise ValueError("state['_last'] must be the (record, reward, info) tuple of get_state")
+        rec, reward, info = last
+        if steps == 0 and rec is not None:
+            raise ValueError("state['_last'] record must be None at step 0 (a reset)")
+        if rec is not None and not (isinstance(rec, dict) and set(rec) == set(L.RECORD_FIELDS)
+                                    and all(map(_finite, rec.values()))):
+            raise ValueError(f"state['_last'] record must be a half-cycle's record (finite {', '.join(L.RECORD_FIELDS)})")
+        if not _finite(reward):
+            raise ValueError(f"state['_last'] reward must be a finite real number, got {reward!r}")
+        keys = set(INFO_KEYS) | ({"is_success"} if self.task.has_success else set()) | \
+            ({"context"} if self.space.varies else set())
+        if not (isinstance(info, dict) and set(info) == keys):
+            raise ValueError(f"state['_last'] info must be a dict of the keys {sorted(keys)}")
+        flags = {"quiescent", "is_success"}
+        bad = [k for k in INFO_KEYS if k not in flags and not _finite(info[k])]
+        bad += [k for k in flags & keys if not isinstance(info[k], (bool, np.bool_))]
+        if "rearrangements" not in bad and not (isinstance(info["rearrangements"], (int, np.integer))
+                                                and info["rearrangements"] >= 0):
+            bad.append("rearrangements")
+        if "context" in keys and not (isinstance(info["context"], dict) and set(info["context"]) == set(CONTEXT_INFO_KEYS)
+                                      and all(map(_finite, info["context"].values()))):
+            bad.append("context")
+        if bad:
+            raise ValueError(f"state['_last'] info: {', '.join(bad)} not of the type a step returns")
 
     def __deepcopy__(self, memo):
         # the components (read-only: banks of possibly thousands of entries, spaces, task) are shared
@@ -514,4 +567,4 @@ class SliderChainEnv(gym.Env[np.ndarray, np.ndarray]):
 
 
 __all__ = ["SliderChainEnv", "Components", "make_components", "adopt", "reset_info", "action_for_two_amp",
-           "INFO_KEYS", "CONTEXT_INFO_KEYS", "GROUPS", "ENV_KWARGS"]
+           "INFO_KEYS", "CONTEXT_INFO_KEYS", "GROUPS", "ENV_KWARGS", "MAX_STATE_STEPS"]

@@ -65,6 +65,11 @@ from .render import Frame, require_plot_extra
 from .slider_chain import ENV_KWARGS, adopt, make_components, reset_info
 
 
+#: Most chains of one vector env (its arrays grow as K N^2 with the exact solver: 4096 chains of
+#: 30 sliders hold ~0.1 GB); ``slider-chain train`` has the same bound.
+MAX_NUM_ENVS = 4096
+
+
 def prefer_workqueue_threading() -> str:
     """Select numba's "workqueue" threading layer unless the user chose one (or one is running).
 
@@ -86,7 +91,7 @@ def prefer_workqueue_threading() -> str:
 class SliderChainVectorEnv(VectorEnv):
     """K independent ``SliderChainEnv`` chains in batched arrays; see the module docstring.
 
-    Args: ``num_envs`` (K >= 1), ``max_episode_steps`` (>= 1, default 200), ``autoreset_mode``
+    Args: ``num_envs`` (1 <= K <= ``MAX_NUM_ENVS``), ``max_episode_steps`` (>= 1, default 200), ``autoreset_mode``
     (``AutoresetMode.NEXT_STEP`` or ``DISABLED``, or their string values), ``render_mode``
     ("rgb_array" or "ansi": ``render()`` returns a tuple with one frame/line per sub-env), and
     every keyword argument of ``SliderChainEnv`` (its groups and their flat keywords).
@@ -98,8 +103,10 @@ class SliderChainVectorEnv(VectorEnv):
     def __init__(self, num_envs: int = 1, max_episode_steps: int = 200,
                  autoreset_mode=AutoresetMode.NEXT_STEP, render_mode: str | None = None,
                  task="unjam", **env_kwargs):
-        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
-            raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or \
+                not 1 <= num_envs <= MAX_NUM_ENVS:
+            raise ValueError(f"num_envs must be an integer with 1 <= num_envs <= {MAX_NUM_ENVS}, got {num_envs!r} "
+                             "(more chains: several vector envs, e.g. one per process)")
         if (isinstance(max_episode_steps, bool) or not isinstance(max_episode_steps, (int, np.integer))
                 or max_episode_steps < 1):
             raise ValueError(f"max_episode_steps must be an integer >= 1, got {max_episode_steps!r}")

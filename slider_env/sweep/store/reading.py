@@ -396,6 +396,8 @@ class _Run:
         arr = self.arrays.get(STATE)
         if arr is None:
             return None, "the resume_state array is unusable"
+        if not (self.dir / STATE / self.chunk_key(STATE, (slot, 0))).is_file():
+            return None, "missing (its chunk file was deleted)"
         try:
             v = np.asarray(arr[slot], dtype=np.float64)
         except Exception as e:  # noqa: BLE001
