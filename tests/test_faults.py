@@ -166,19 +166,25 @@ def _alter_state(run: Path, slot=None, du=0.5, n=3):
     return v
 
 
+def _interrupted_run(path: Path, done: int = 130):
+    """The first run of ``small_sweep`` committed up to ``done`` half-cycles, then left (a stop)."""
+    spec = small_sweep()[0]
+    with SweepStore(path, mode="a") as st:
+        w = st.prepare(spec)
+        for seg in iter_segments(w.spec):
+            w.commit(seg["start"], seg["n"], seg["rec"], seg["springs"], seg["state"])
+            if w.done >= done:
+                break
+    return spec
+
+
 def test_altered_resume_state_is_refused_and_the_run_falls_back(tmp_path, ref):
     """Finding 2: a resume state altered to a valid-looking one (one slider moved by 0.5) was
     continued from, and the run extended with wrong rows and marked complete. Here on an
     interrupted run: its current slot fails the manifest's checksum (and validate_state), the
     other slot is intact, the run resumes from it and ends bit-identical."""
     path = tmp_path / "i.zarr"
-    spec = small_sweep()[0]
-    with SweepStore(path, mode="a") as st:
-        w = st.prepare(spec)
-        for seg in iter_segments(w.spec):
-            w.commit(seg["start"], seg["n"], seg["rec"], seg["springs"], seg["state"])
-            if w.done >= 130:
-                break
+    spec = _interrupted_run(path)
     run = path / "runs" / spec.run_id
     v = _alter_state(run)
     with pytest.raises(ValueError, match="not at rest"):
@@ -344,13 +350,7 @@ def test_a_deleted_resume_state_chunk_is_reported_missing(tmp_path):
     """A deleted chunk of the resume state reads as zeros: it is reported as missing (its file
     was deleted), not as content that differs from the manifest."""
     path = tmp_path / "m.zarr"
-    spec = small_sweep()[0]
-    with SweepStore(path, mode="a") as st:
-        w = st.prepare(spec)
-        for seg in iter_segments(w.spec):
-            w.commit(seg["start"], seg["n"], seg["rec"], seg["springs"], seg["state"])
-            if w.done >= 130:
-                break
+    spec = _interrupted_run(path)
     run = path / "runs" / spec.run_id
     slot = zarr.open_group(str(run), mode="r").attrs["state_slot"]
     os.unlink(run / STATE / "c" / str(slot) / "0")

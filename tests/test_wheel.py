@@ -11,10 +11,9 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def test_wheel_ships_the_banks_and_not_the_models(tmp_path):
-    pytest.importorskip("setuptools")
-    pytest.importorskip("wheel")
-    # a copy of the tracked tree: nothing of the working tree's build/ or caches can leak in
+def build_wheel(tmp_path) -> Path:
+    """The wheel of a copy of the tracked tree (nothing of the working tree's build/ or caches
+    can leak in)."""
     src = tmp_path / "src"
     files = subprocess.run(["git", "ls-files", "-z"], cwd=ROOT, capture_output=True, check=True).stdout
     for rel in filter(None, files.decode().split("\0")):
@@ -25,6 +24,13 @@ def test_wheel_ships_the_banks_and_not_the_models(tmp_path):
     subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w",
                     str(tmp_path / "dist"), str(src)], check=True, capture_output=True)
     (whl,) = (tmp_path / "dist").glob("slider_chain-*.whl")
+    return whl
+
+
+def test_wheel_ships_the_banks_and_not_the_models(tmp_path):
+    pytest.importorskip("setuptools")
+    pytest.importorskip("wheel")
+    whl = build_wheel(tmp_path)
     names = zipfile.ZipFile(whl).namelist()
     tops = {n.split("/")[0] for n in names if not n.split("/")[0].endswith(".dist-info")}
     assert tops == {"slider_env", "slider_chain_agents"}
@@ -66,16 +72,7 @@ def test_score_in_a_fresh_venv_from_the_wheel_alone(tmp_path):
     """The wheel with its base dependencies only (and torch, for the torch module), no checkout:
     a function and a torch module are scored in one call each, and the reference policies come
     back at exactly 0 and 100 with the shipped per-state numbers bit for bit."""
-    files = subprocess.run(["git", "ls-files", "-z"], cwd=ROOT, capture_output=True, check=True).stdout
-    src = tmp_path / "src"
-    for rel in filter(None, files.decode().split("\0")):
-        p = ROOT / rel
-        if p.is_file():
-            (src / rel).parent.mkdir(parents=True, exist_ok=True)
-            (src / rel).write_bytes(p.read_bytes())
-    subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w",
-                    str(tmp_path / "dist"), str(src)], check=True, capture_output=True)
-    (whl,) = (tmp_path / "dist").glob("slider_chain-*.whl")
+    whl = build_wheel(tmp_path)
     venv = tmp_path / "venv"
     subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True)
     py = venv / "bin" / "python"
