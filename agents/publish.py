@@ -77,13 +77,16 @@ def save_rows(folder, task: str, rows: list[dict], sets: dict, replicas: int) ->
                         "n_seeds": int(o.shape[0]), "n_replicas": int(o.shape[1]), "file": name, "sha256": sha,
                         "summary": r["summary"], "vs_ref": r.get("vs_ref"), "gap": r.get("gap"),
                         "command": command_of(task, r, replicas, sets)})
+    try:  # the rows the folder's previous index named: the only files this may remove
+        before = {r["file"] for r in json.loads((folder / INDEX).read_text())["rows"]}
+    except (OSError, ValueError, KeyError, TypeError):
+        before = set()
     index = {"env_id": env_id, "task": task, "protocol_version": protocol.PROTOCOL_VERSION,
              "fingerprint": protocol.fingerprint(env_id), "sets": sets, "replicas": replicas, "rows": entries}
     atomic_write(folder / INDEX, (json.dumps(index, indent=1, default=_default) + "\n").encode())
-    keep = {e["file"] for e in entries}
-    for f in folder.glob("*.npz"):  # files of rows no longer in the table
-        if f.name not in keep:
-            f.unlink()
+    for name in before - {e["file"] for e in entries}:  # rows no longer in the table
+        if "/" not in str(name) and name.endswith(".npz"):
+            (folder / name).unlink(missing_ok=True)
     return entries
 
 

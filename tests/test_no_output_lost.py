@@ -526,3 +526,19 @@ def test_evaluate_out_on_a_full_disk_is_one_line_and_leaves_no_truncated_file(tm
     assert len(str(e.value).splitlines()) == 1 and "random_unjam_v1_table.md" in str(e.value)
     assert (out / "random_unjam_v1_table.md").read_bytes() == before
     assert not list(out.glob(".*.tmp"))
+
+
+def test_evaluate_rows_dir_removes_only_the_rows_it_wrote_before(tmp_path):
+    """Saving a table's rows removes the files of rows its earlier index named and no longer
+    has, never another file of the folder (``--rows-dir`` may name a folder of the user's)."""
+    from slider_chain_agents import evaluate as E
+
+    rows = tmp_path / "rows"
+    rows.mkdir()
+    (rows / "mine.npz").write_bytes(b"not the evaluation's")
+    kw = dict(n_states=2, n_extrap=0, plots=False, n_boot=50, rows_dir=str(rows))
+    E.evaluate("random_unjam_v1", ["fixed:0.0138", "fixed:0.0139"], out=str(tmp_path / "a"), **kw)
+    first = {p.name for p in rows.glob("*.npz")}
+    E.evaluate("random_unjam_v1", ["fixed:0.0138"], out=str(tmp_path / "a"), **kw)
+    left = {p.name for p in rows.glob("*.npz")}
+    assert "mine.npz" in left and len(first) == 3 and len(left) == 2

@@ -23,6 +23,7 @@ import json
 import os
 import zipfile
 from dataclasses import dataclass, field
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -149,6 +150,7 @@ def load_outcomes(path, sha256: str | None = None, sets: dict | None = None) -> 
         b, _, f = k.partition("/")
         if f not in FIELDS or a.dtype != np.dtype(FIELDS[f]) or a.ndim != 3:
             raise ReferenceError(f"{path}: unexpected array {k!r} ({a.dtype}, shape {a.shape})")
+        a.setflags(write=False)  # shared by every caller of the process (``reference_rows``)
         out.setdefault(b, {})[f] = a
     for b, per in out.items():
         if set(per) != set(FIELDS) or len({a.shape for a in per.values()}) != 1:
@@ -194,11 +196,18 @@ def check_fingerprint(env_id: str, idx: dict) -> None:
 
 
 def reference_rows(env_id: str, folder=None, check: bool = True) -> list[ReferenceRow]:
-    """Every shipped row of the id, in the tables' order, with its outcomes."""
-    idx = read_index(env_id, folder)
+    """Every shipped row of the id, in the tables' order, with its outcomes (the files are read
+    and checked once per process and folder; the fingerprint is checked at every call)."""
+    idx, rows = _load(env_id, str(Path(folder or REFERENCE_DIR / env_id).resolve()))
     if check:
         check_fingerprint(env_id, idx)
-    base = Path(folder or REFERENCE_DIR / env_id)
+    return list(rows)
+
+
+@lru_cache(maxsize=16)
+def _load(env_id: str, folder: str) -> tuple[dict, tuple]:
+    idx = read_index(env_id, folder)
+    base = Path(folder)
     rows = []
     for r in idx["rows"]:
         out = load_outcomes(base / r["file"], r["sha256"], protocol.SETS[env_id])
@@ -206,7 +215,7 @@ def reference_rows(env_id: str, folder=None, check: bool = True) -> list[Referen
                                  outcomes=out, summary=r.get("summary", {}), gap=r.get("gap"), vs_ref=r.get("vs_ref"),
                                  command=r.get("command", ""), reads=r.get("reads", ""),
                                  policies=r.get("policies", [])))
-    return rows
+    return idx, tuple(rows)
 
 
 def reference_row(env_id: str, spec: str, folder=None) -> ReferenceRow:

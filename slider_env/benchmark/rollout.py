@@ -111,9 +111,7 @@ def run_episodes(policy, env, entries, *, replica: int = 0, noise: float = ACTIO
                 if rng is not None:
                     actions[r] = np.clip(actions[r] + noise * rng.uniform(-1.0, 1.0), -1.0, 1.0)
             actions[row_entry < 0] = -1.0
-            step_actions = a32.reshape(K, 1) if (replica == 0 and K == 1 and row_entry[0] >= 0) \
-                else actions.reshape(K, 1)
-            obs, _, term, trunc, info = env.step(step_actions)
+            obs, _, term, trunc, info = env.step(actions.reshape(K, 1))
             done = []
             for r in range(K):
                 if row_entry[r] < 0:
