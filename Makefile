@@ -5,7 +5,7 @@ PIP    := $(PY) -m pip
 STAMP  := $(VENV)/.installed
 OUT    ?= demo_out
 
-.PHONY: setup demo test test-slow bench profile reproduce-full reproduce-report agents-train agents-evaluate agents-random-train agents-random-evaluate agents-v1-train agents-v1-imitate agents-v1-probe agents-v1-evaluate clean-cache clean
+.PHONY: setup demo test test-slow bench profile reproduce-full reproduce-report agents-train agents-evaluate agents-random-train agents-random-evaluate agents-v1-train agents-v1-imitate agents-v1-probe agents-v1-adapt agents-v1-evaluate clean-cache clean
 
 setup: $(STAMP)
 
@@ -144,6 +144,16 @@ agents-v1-probe: setup
 	     agents/models/random_$${t}_v1_sac_probe_s$$s/; \
 	  cp $(PROBE_RUN)/eval/*.npz agents/models/random_$${t}_v1_sac_probe_s$$s/eval/; done; done
 
+# The adaptive (RMA) agent of v1 unjam: its fit (cached) and learning curve over the train
+# entries, its row added to the committed table (the other rows kept as they are), its module
+# committed, and the position task's one-swing landing windows (the bound of a one-swing reader).
+agents-v1-adapt: setup
+	$(VENV)/bin/slider-chain fit-adapt --task random_unjam_v1 --curve --out agents/results --force
+	NUMBA_NUM_THREADS=1 $(VENV)/bin/slider-chain evaluate --task random_unjam_v1 --add --force --out agents/results \
+	  --rows-dir slider_env/benchmark/reference/SliderChainRandom-v1 --workers 2 --replicas 3 --policy adapt
+	$(PY) -m slider_chain_agents.adapt_fit --commit agents/models/random_unjam_v1_adapt --force
+	$(PY) -m slider_chain_agents.windows --out agents/results --force
+
 # The v1 tables (agents/results/random_*_v1_table.md): every baseline (the supervised one and the
 # ladder included), the model-based agent, the learned rows (3 seeds pooled), the bound and the
 # ceiling, each (state, policy) at 3 replicas with perturbed actions; the leak report; the curves.
@@ -155,7 +165,7 @@ agents-v1-evaluate: setup
 	  --policy "PPO partial=agents/models/random_unjam_v1_ppo_partial_s*/model.zip" \
 	  --policy "SAC partial=agents/models/random_unjam_v1_sac_partial_s*/model.zip" \
 	  --policy probe-read --policy "SAC probe=agents/models/random_unjam_v1_sac_probe_s*/model.zip" \
-	  --policy identify --policy per-state --policy planner
+	  --policy identify --policy adapt --policy per-state --policy planner
 	NUMBA_NUM_THREADS=1 $(VENV)/bin/slider-chain evaluate --task random_position_v1 --out agents/results --rows-dir slider_env/benchmark/reference/SliderChainRandomPosition-v1 --workers 2 --replicas 3 \
 	  --n-extrap 128 --policy best-fixed --policy oracle --policy eq11 --policy probe --policy supervised \
 	  --policy model --policy "SAC full=agents/models/random_position_v1_sac_full_s*/model.zip" \

@@ -16,6 +16,7 @@ import contextlib
 import glob
 import json
 import sys
+from pathlib import Path
 
 from slider_env.checks import check_int, check_output_dir, check_seed
 from slider_env.cli import main as slider_main
@@ -113,6 +114,19 @@ def _cmd_evaluate(a) -> int:
         if not a.out:
             raise ValueError("--rows-dir needs --out (the result that names the rows)")
         check_output_dir("--rows-dir", a.rows_dir)
+    if a.add:
+        from .evaluate import add_rows
+
+        if not a.out:
+            raise ValueError("--add needs --out (the result to add the rows to)")
+        if a.n_states is not None or a.n_extrap is not None or a.reference is not None:
+            raise ValueError("--add evaluates on the sets and reference of the result it adds to: "
+                             "drop --n-states, --n-extrap and --reference")
+        res = add_rows(a.task, a.policy, a.out, a.rows_dir, use_cache=not a.no_cache, progress=not a.quiet,
+                       n_boot=a.n_boot, workers=a.workers, replicas=a.replicas, force=a.force)
+        print(res["table_markdown"])
+        print(f"\nadded {len(a.policy)} row(s) to {a.out}/{a.task}_eval.json, {a.task}_table.md (plots not redrawn)")
+        return 0
     res = evaluate(a.task, a.policy, out=a.out or None, n_states=a.n_states, n_extrap=a.n_extrap,
                    reference=a.reference, trace_index=a.trace_index, use_cache=not a.no_cache, progress=not a.quiet,
                    plots=not a.no_plots, n_boot=a.n_boot, workers=a.workers, replicas=a.replicas,
@@ -179,6 +193,9 @@ def register_evaluate(sub) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress records")
     p.add_argument("--curves", action="append", default=[], metavar="GLOB",
                    help="instead: plot the learning curves of training run directories")
+    p.add_argument("--add", action="store_true",
+                   help="add the --policy rows to the result in --out, keeping its rows as they are")
+    p.add_argument("--force", action="store_true", help="with --add: replace a row of the same label")
     p.set_defaults(func=_cmd_evaluate)
 
 
@@ -292,6 +309,41 @@ def register_model(sub) -> None:
     p.set_defaults(func=cmd)
 
 
+def register_adapt(sub) -> None:
+    """``slider-chain fit-adapt``: ``adapt_fit.fit_adaptive`` (and its data curve)."""
+
+    def cmd(a) -> int:
+        import json
+
+        from .adapt_fit import curve_markdown, data_curve, fit_adaptive
+        from .outputs import write_file
+
+        if a.curve:
+            check_output_dir("--out", a.out)
+            for f in (f"adapt_curve_{a.task}.json", f"adapt_curve_{a.task}.md"):
+                if (Path(a.out) / f).exists() and not a.force:
+                    raise ValueError(f"--out {a.out} already holds {f} (--force replaces it)")
+        r = fit_adaptive(a.task, use_cache=not a.no_cache, progress=not a.quiet)
+        print(f"{r.best} (train: success {r.best_success_rate:.4f}, mean heat {1e3 * r.best_mean_heat:.4f}e-3)")
+        if a.curve:
+            c = data_curve(a.task, r, use_cache=not a.no_cache, progress=not a.quiet)
+            Path(a.out).mkdir(parents=True, exist_ok=True)
+            write_file(Path(a.out) / f"adapt_curve_{a.task}.json", json.dumps(c, indent=1) + "\n")
+            write_file(Path(a.out) / f"adapt_curve_{a.task}.md", curve_markdown(c))
+            print(curve_markdown(c))
+        return 0
+
+    p = sub.add_parser("fit-adapt", help="fit the adaptive (RMA) agent of a v1 unjam task (cached), and its data curve")
+    p.add_argument("--task", choices=[t for t in _varying_tasks() if task_spec(t).kwargs.get("start") == "settled"
+                                      and task_spec(t).env_task == "unjam"], required=True)
+    p.add_argument("--curve", action="store_true", help="also the learning curve over the train entries (into --out)")
+    p.add_argument("--out", default=config.OUT_ROOT, help="directory of the curve's JSON and markdown")
+    p.add_argument("--force", action="store_true", help="replace the curve files --out holds")
+    p.add_argument("--no-cache", action="store_true", help="fit again instead of reading the cache")
+    p.add_argument("--quiet", action="store_true", help="no progress records")
+    p.set_defaults(func=cmd)
+
+
 def register_imitate(sub) -> None:
     """``slider-chain imitate``: ``imitate.imitate`` (behaviour cloning and DAgger of an expert)."""
 
@@ -359,7 +411,7 @@ def register_score(sub) -> None:
 
 
 REGISTRARS = (register_train, register_evaluate, register_score, register_grid, register_tune, register_leak, register_model,
-              register_imitate, register_demo)
+              register_adapt, register_imitate, register_demo)
 
 
 def main(argv=None) -> int:

@@ -245,6 +245,54 @@ def evaluate(task: str, specs: list[str], out: str | None = None, n_states: int 
     return result
 
 
+def add_rows(task: str, specs: list[str], out: str, rows_dir=None, use_cache: bool = True, progress: bool = False,
+             n_boot: int = N_BOOT, workers=None, replicas: int = 1, force: bool = False) -> dict:
+    """Add the rows of ``specs`` to the committed result in ``out`` (``<task>_eval.json`` and the
+    rows' outcomes it names) without running its rows again: the new rows are evaluated on the
+    result's sets at its replicas, their Δ and gap closed against its reference, best-fixed and
+    oracle rows' saved outcomes, and inserted before its bound and ceiling rows; every earlier
+    row (its outcomes, statistics and table lines) is kept as it was. A label already in the
+    table is refused unless ``force`` (then that row is replaced). The plots are not redrawn
+    (they need every row's episodes)."""
+    path = Path(out) / f"{task}{RESULT_SUFFIX}"
+    if not path.is_file():
+        raise ValueError(f"--add: no result {path} to add rows to (evaluate the table first)")
+    prev = P.load_result(path)
+    if prev.get("task") != task:
+        raise ValueError(f"--add: {path} is the result of task {prev.get('task')!r}, not {task!r}")
+    if int(prev.get("replicas", 1)) != replicas:
+        raise ValueError(f"--add: {path} was evaluated at --replicas {prev.get('replicas', 1)}, not {replicas}")
+    sets = prev["sets"]
+    new = evaluate(task, specs, out=None, n_states=sets["eval"], n_extrap=sets.get("extrap"), use_cache=use_cache,
+                   progress=progress, plots=False, n_boot=n_boot, workers=workers, replicas=replicas)
+    rows = list(prev["rows"])
+    labels = {r["label"] for r in rows}
+    for r in new["rows"]:
+        if r["label"] in labels and not force:
+            raise ValueError(f"--add: the table already has a row {r['label']!r} (--force replaces it)")
+    ref = next(r for r in rows if r["spec"] == prev["reference"])
+    bf = next((r for r in rows if r["spec"] == "best-fixed"), None)
+    orc = next((r for r in rows if r["spec"].split(":")[0] == "oracle"), None)
+    for r in new["rows"]:
+        r["vs_ref"] = {b: S.paired_delta(r["outcomes"][b], ref["outcomes"][b], n_boot) for b in sets}
+        r["gap"] = None if bf is None or orc is None else {
+            b: S.gap_closed(r["outcomes"][b], bf["outcomes"][b], orc["outcomes"][b], n_boot) for b in sets}
+        r.pop("episodes", None)
+        old = next((k for k, q in enumerate(rows) if q["label"] == r["label"]), None)
+        if old is not None:
+            rows[old] = r
+        else:
+            at = next((k for k, q in enumerate(rows) if q["kind"] in ("bound", "ceiling")), len(rows))
+            rows.insert(at, r)
+    why = ("the best fixed amplitude, by default" if prev["reference"] == "best-fixed"
+           else "the first row, by default" if prev["rows"][0] is ref else "--reference")
+    table = markdown_table(task, prev["env_id"], rows, sets, ref, why, n_boot)
+    result = {**{k: v for k, v in prev.items() if k not in ("rows", "rows_dir")}, "table_markdown": table,
+              "rows": rows}
+    _write_outputs(Path(out), task, result, table, sets, replicas, rows_dir)
+    return result
+
+
 def _write_outputs(o: Path, task: str, result: dict, table: str, sets: dict, replicas: int, rows_dir) -> None:
     """The rows' outcome files and index, ``<task>_eval.json`` and ``<task>_table.md``, each
     written atomically (a full disk leaves the old file or none, never a truncated one)."""

@@ -109,6 +109,17 @@ def _rule(name: str, label: str, cls_name: str):
     return make, resolve
 
 
+def _unjam_settled(name: str) -> Callable:
+    inner = _settled(name)
+
+    def applies(task: str):
+        why = inner(task)
+        if why is None and task_spec(task).env_task != "unjam":
+            return f"{name} learns the unjamming swing: {task} is a position task"
+        return why
+    return applies
+
+
 def _make_learned(module: str, cls_name: str):
     def make(spec, env, task):
         import importlib
@@ -140,6 +151,17 @@ def _resolve_probe_read(task, nums, kw):
     res = fit_reader(task, nums[0] if nums else PROBE, **kw)
     return Resolved([res.best], f"probe and read (a probe of 2A = {1e3 * res.best['probe']:g}e-3, then a learned "
                                 f"swing: margin {res.best['margin']:+.2f}, out-of-fold R² {res.extra['oof_r2']:.2f})",
+                    {}, {"search": res.to_dict()})
+
+
+def _resolve_adapt(task, nums, kw):
+    from .adapt_fit import fit_adaptive
+
+    res = fit_adaptive(task, **{k: v for k, v in kw.items() if k != "workers"})
+    b, r2 = res.best, res.extra["per_probe"][f"{res.best['probe']:g}"]["r2"]
+    return Resolved([b], f"adaptive, RMA (a learned probe of 2A = {1e3 * b['probe']:g}e-3, a swing read by the adaptation "
+                         f"module: out-of-fold R² {r2['adapted']:.2f}, margin {b['margin']:+.2f} + {b['spread']:g} x its "
+                         f"spread, retry x {b['growth']:g})",
                     {}, {"search": res.to_dict()})
 
 
@@ -220,6 +242,9 @@ register(Kind("identify", "a probe, the context fitted by least squares on the s
 register(Kind("probe-read", "a probe, then one swing regressed on the views before and after it",
               _make_learned("probe_policies", "ProbeReader"), _resolve_probe_read, (Arg("probe", "the probe 2A"),),
               row="learned", reads="full view", applies=_full_varying("probe-read")))
+register(Kind("adapt", "RMA: a probe chosen by the fit, the context estimated from the views by a learned adaptation "
+              "module, a base regressor of the swing on it, a learned retry", _make_learned("adaptive", "AdaptivePolicy"),
+              _resolve_adapt, row="learned", reads="full view", applies=_unjam_settled("adapt")))
 register(Kind("per-state", "each state's own best fixed amplitude (a bound: it has seen every outcome)",
               _make_per_state, _resolve_per_state, row="bound", reads="the future"))
 register(Kind("planner", "plans of one or two swings searched on a copy of the env (a ceiling)", _make_planner,

@@ -47,6 +47,16 @@ class ProbeThenFixed(BaselinePolicy):
         return np.where(k == 0, self.probe, self.two_amp), k[:, None]
 
 
+def probe_rows(obs, state, episode_start, dim: int) -> tuple[np.ndarray, np.ndarray]:
+    """(st, read) of a probe-then-read policy: its per-row state [K, 2 + dim] (half-cycles played,
+    the swing read, the view at reset), reset where an episode starts, and the rows [K] whose view
+    after the probe is to be read now (their swing goes into st[read, 1])."""
+    st, starts = row_state(state, episode_start, obs.shape[0], 2 + dim)
+    st[starts, 0] = 0.0
+    st[starts, 2:] = obs[starts]
+    return st, ~starts & (st[:, 0] == 1.0)
+
+
 class ProbeReader(BaselinePolicy):
     """The probe-and-read agent (module docstring): ``probe`` on the first half-cycle, then
     exp(f(features(o_0, o_1)) + ``margin``) kept. SB3 ``state`` per row: (half-cycles played,
@@ -67,11 +77,7 @@ class ProbeReader(BaselinePolicy):
         self.margin, self.dim = float(margin), decoder.dim
 
     def two_amps(self, obs, state, episode_start):
-        K = obs.shape[0]
-        st, starts = row_state(state, episode_start, K, 2 + self.dim)
-        st[starts, 0] = 0.0
-        st[starts, 2:] = obs[starts]
-        read = ~starts & (st[:, 0] == 1.0)
+        st, read = probe_rows(obs, state, episode_start, self.dim)
         if read.any():
             with one_thread():
                 f = self.model.predict(features(st[read, 2:], obs[read].astype(np.float64)))

@@ -47,8 +47,9 @@ INDEPENDENT = [
     # the rollouts, the searches, the fits or the commands
     *[(f"slider_chain_agents.{m}", tuple(f"slider_chain_agents.{x}" for x in (
         "train", "callbacks", "sb3_policy", "rollouts", "searches", "fits", "evaluate", "grid", "tune", "imitate",
-        "leak", "cli", "demo", "kinds", "model_based", "reader", "publish", "baselines")))
-      for m in ("policy", "rules", "learned", "planner", "sysid", "probe_policies", "probe_first", "registry")],
+        "leak", "cli", "demo", "kinds", "model_based", "reader", "publish", "baselines", "adapt_fit")))
+      for m in ("policy", "rules", "learned", "planner", "sysid", "probe_policies", "probe_first", "registry",
+                "adaptive", "trees")],
     # the benchmark protocol needs the envs only: importable with the base install
     ("slider_env.benchmark", ("slider_env.sb3", "slider_env.sweep", "slider_env.analysis", "slider_env.reproduce",
                               "slider_env.simulate")),
@@ -144,7 +145,10 @@ def test_the_cycle_finder_finds_cycles():
 
 # ---------------------------------------------------------------------------------- private members
 #: Private names of the standard library used on purpose.
-ALLOWED_PRIVATE = {("os", "_exit")}
+ALLOWED_PRIVATE = {("os", "_exit"),
+                   # scikit-learn has no public arrays of a HistGradientBoostingRegressor's trees;
+                   # trees.TreeEnsemble copies them, and a test pins its predictions to sklearn's
+                   ("model", "_predictors"), ("model", "_baseline_prediction")}
 
 
 def _source_files():

@@ -36,8 +36,10 @@ def half_max():
     del R.REGISTRY["half-max"]
 
 
-def test_a_new_agent_is_one_class_and_one_entry(half_max, capsys):
+def test_a_new_agent_is_one_class_and_one_entry(half_max, capsys, monkeypatch):
     from slider_chain_agents.cli import main
+
+    monkeypatch.setenv("COLUMNS", "1000")  # argparse wraps its help at hyphens: one line per option
 
     res = evaluate("random_unjam_v1", ["half-max:0.46", "fixed:0.0138"], n_states=3, n_extrap=0, plots=False,
                    n_boot=100, use_cache=False)
