@@ -41,8 +41,8 @@ another episode and gets the same actions). Each episode:
 
 Two stops bound what a wrong model can cost: if the reconstruction is not at rest under the
 estimate (a slider's force above mu_s cos(alpha) by more than 1e-6 of it) the estimate is taken
-to be wrong and it swings 2A = 0 from then on (a tolerance tighter than the float32 rounding of
-large tensions: the failures this causes are on the results page); and once ``heat_cap``
+to be wrong and it swings 2A = 0 from then on (the estimates it stops on are wrong fits that
+explain the probes, far beyond the observation's rounding: the results page); and once ``heat_cap``
 (30e-3, about four landing swings) is spent it does the same. Both are failures that cost little heat, instead of 200 swings on a wrong model.
 
 This is not a learned agent: it is the system-identification baseline a control engineer would

@@ -133,3 +133,33 @@ def test_the_robust_landing_swing_survives_the_observation_rounding():
     copies = robust._perturbed(snap)
     assert 1 <= len(copies) <= 4
     assert all(not np.array_equal(c["u"], snap["u"]) and c["context"].l0 != snap["context"].l0 for c in copies)
+
+
+def test_a_stop_is_a_wrong_fit_not_the_observations_rounding():
+    """Held-out entry 134 of the position task stops right after its probe: the fit explains the
+    probe's response within ``fit_tol`` with a tan_alpha off by 0.013, under which the observed
+    chain is not at rest by 1.3e-3 of mu_s cos(alpha), where the float32 rounding of its
+    tensions (2^-24 of each, two per slider) is ~1e-7 of it: the stop is right, the fit wrong."""
+    import math
+
+    from slider_env.physics.forces import forces_numpy
+
+    env = make_env(TASK)
+    spec = parse_policy("identify", TASK)["policies"][0]
+    pol = B.make_policy(spec, env, TASK)
+    out = B.rollout(pol, env, "eval", 134)
+    assert not out.success and pol.inconsistent > 0 and len(pol.residuals) == 1
+    assert pol.residuals[0] <= pol.fit.fit_tol
+    ctx, true = pol.context, env.unwrapped.context
+    assert abs(ctx.l0 / true.l0 - 1) < 1e-6 and abs(ctx.tan_alpha - true.tan_alpha) > 1e-2
+    dec = pol.dec
+    o = pol._prev[None]
+    T, th = dec.tensions(o)[0].astype(np.float64), float(dec.theta(o)[0])
+    u = pol._model_state(ctx, T, th, 0.0, 0.0)["u"]
+    cos = 1.0 / math.sqrt(1.0 + ctx.tan_alpha ** 2)
+    F = np.abs(forces_numpy(u, ctx.tan_alpha * cos, ctx.l0 * th))
+    a = np.abs(T)
+    rounding = 2.0 ** -24 * (np.r_[0.0, a] + np.r_[a, 0.0])
+    excess = (F - ctx.mu_s * cos) / (ctx.mu_s * cos)
+    assert excess.max() > 1e-3 and excess.max() > 1e3 * (rounding / (ctx.mu_s * cos)).max()
+    env.close()
