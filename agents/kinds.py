@@ -199,6 +199,13 @@ def _resolve_identify(task, nums, kw):
     return Resolved([p], f"identify the context from a probe of 2A = {1e3 * p['probe']:g}e-3, then plan")
 
 
+def _resolve_identify_rest(task, nums, kw):
+    res = _resolve_identify(task, nums, kw)
+    p = {**res.policies[0], "rest_check": True, "max_refits": 2}
+    return Resolved([p], f"identify the context from a probe of 2A = {1e3 * p['probe']:g}e-3 by a fit that keeps every "
+                         "observed chain at rest, then plan")
+
+
 def _make_sb3(spec, env, task):
     from .sb3_policy import load_sb3_policy
 
@@ -239,6 +246,10 @@ register(Kind("model", "quantile models of the jump, inverted for the swing that
 register(Kind("identify", "a probe, the context fitted by least squares on the simulator, then the simulator "
               "planner on the fit (not learned)", _make_identify, _resolve_identify,
               (Arg("probe", "the probe 2A"),), reads="full view", applies=_settled("identify")))
+register(Kind("identify-rest", "identify, with a fit that must also keep every observed chain at rest (fitted again "
+              "when a later state contradicts it), then the simulator planner (not learned)", _make_identify,
+              _resolve_identify_rest, (Arg("probe", "the probe 2A"),), reads="full view",
+              applies=_settled("identify-rest")))
 register(Kind("probe-read", "a probe, then one swing regressed on the views before and after it",
               _make_learned("probe_policies", "ProbeReader"), _resolve_probe_read, (Arg("probe", "the probe 2A"),),
               row="learned", reads="full view", applies=_full_varying("probe-read")))

@@ -45,6 +45,14 @@ to be wrong and it swings 2A = 0 from then on (the estimates it stops on are wro
 explain the probes, far beyond the observation's rounding: the results page); and once ``heat_cap``
 (30e-3, about four landing swings) is spent it does the same. Both are failures that cost little heat, instead of 200 swings on a wrong model.
 
+With ``rest_check`` (spec ``identify-rest``) a fit must also keep every observed state at rest
+(``ContextFit.rest_excess`` <= ``REST_TOL``, as the physics does: every half-cycle ends at rest).
+A small probe slips few sliders, so a wrong context can explain its response to the rounding; the
+rest of the chain's inequality max_n |F_n| <= mu_s cos(alpha) excludes some of those. A state that
+contradicts the estimate later (after a swing) joins that set and the context is fitted again,
+instead of the stop (at most ``max_refits`` times an episode, each a grid search; then the stop,
+for good).
+
 This is not a learned agent: it is the system-identification baseline a control engineer would
 write first, and it says what an observation-only policy can reach. Its cost is compute (the
 grids and the planner's ~10^3 simulated half-cycles per episode; measured on the results page).
@@ -60,7 +68,7 @@ import numpy as np
 from slider_env.chain import Chain, ChainState, RearrangementError
 from slider_env.envs.context import Context
 from slider_env.params import ChainParams
-from slider_env.physics.forces import max_abs_rest_force
+from slider_env.physics.forces import forces_numpy, max_abs_rest_force
 
 from .planner import SimulatorPlanner
 from .policy import BaselinePolicy, ObservationDecoder
@@ -71,6 +79,11 @@ __all__ = ["ContextFit", "IdentifyingPlanner", "PROBE", "ROBUST"]
 #: The perturbed copies of the reconstruction a landing swing must land from
 #: (the values the v1 tables were measured with).
 ROBUST = 4
+
+
+#: How far beyond mu_s cos(alpha) (relative) a fit with ``rest_check`` may put an observed slider's
+#: force: the reconstruction's float32 rounding is ~1e-7 of it; the wrong fits measured, >= 1e-3.
+REST_TOL = 1e-5
 
 
 class ContextFit:
@@ -86,8 +99,10 @@ class ContextFit:
     DENSER = 3
 
     def __init__(self, space, bounds: np.ndarray, jump_scale: float, grid: int = 61, starts: int = 40,
-                 fit_tol: float = 1e-5):
+                 fit_tol: float = 1e-5, rest_check: bool = False):
         env = space.envelope
+        if not isinstance(rest_check, bool):
+            raise ValueError(f"rest_check must be a bool, got {rest_check!r}")
         md = env["mu_d"]
         if md[0] != md[1]:
             raise ValueError(f"ContextFit identifies tan_alpha, l0 and mu_s - mu_d: mu_d_range must be fixed, got {md}")
@@ -103,6 +118,9 @@ class ContextFit:
         self.bounds = np.asarray(bounds, dtype=np.float64)
         self.jump_scale = float(jump_scale)
         self.grid, self.starts, self.fit_tol = grid, starts, float(fit_tol)
+        self.rest_check = rest_check
+        #: observed states (T, theta) besides the half-cycles' own that a fit must keep at rest
+        self.rest: list[tuple] = []
         self.data: list[tuple] = []
         self.n_sims = 0
         #: whether the data distinguish contexts beyond l0 (None before the first ``fit``)
@@ -143,6 +161,30 @@ class ContextFit:
             out.append((r[0] - T1) / self.bounds)
             out.append([(r[1] - j1) / self.jump_scale])
         return np.concatenate(out)
+
+    def rest_excess(self, x) -> float:
+        """max over the observed states (every half-cycle's start and end, and ``rest``) of
+        (max_n |F_n| - mu_s cos(alpha)) / (mu_s cos(alpha)) under x: <= ``REST_TOL`` when x keeps
+        every observed chain at rest, as the physics does (every half-cycle ends at rest)."""
+        t, l0, mu_s = float(x[0]), float(x[1]), self.mu_d + float(x[2])
+        cos = 1.0 / math.sqrt(1.0 + t * t)
+        states = [(T, th) for T, th, _, _, _ in self.data] + [(T1, th1) for _, _, T1, th1, _ in self.data] + self.rest
+        worst = -math.inf
+        for T, th in states:
+            u = np.concatenate(([0.0], np.cumsum(T + l0 * th)))
+            f = float(np.max(np.abs(forces_numpy(u, t * cos, l0 * th))))
+            worst = max(worst, (f - mu_s * cos) / (mu_s * cos))
+        return worst
+
+    def _ok(self, r: float, x) -> bool:
+        """A fit within ``fit_tol`` that (with ``rest_check``) keeps every observed state at rest."""
+        return r <= self.fit_tol and (not self.rest_check or self.rest_excess(x) <= REST_TOL)
+
+    def add_rest(self, T, theta) -> None:
+        """Record an observed state at rest that the next ``fit`` must keep at rest (``rest_check``);
+        the candidates are searched again."""
+        self.rest.append((np.asarray(T, dtype=np.float64), float(theta)))
+        self._cands, self._x = [], None
 
     # ------------------------------------------------------------------ data and fit
     def add(self, T, theta, T_new, theta_new, jump_new) -> None:
@@ -205,10 +247,10 @@ class ContextFit:
         for _, x0 in grid[:self.starts]:
             r, x = self._solve(x0, one)
             out.append((r, x))
-            if r <= self.fit_tol:
+            if self._ok(r, x):
                 break
-        out.sort(key=lambda rx: rx[0])
-        if out[0][0] > self.fit_tol and dense == 1:
+        out.sort(key=lambda rx: (not self._ok(*rx), rx[0]))
+        if not self._ok(*out[0]) and dense == 1:
             return True, self._alone(k, self.DENSER)[1] + [x for _, x in out]
         return True, [x for _, x in out]
 
@@ -230,14 +272,20 @@ class ContextFit:
         order += [x for inf, xs in reversed(self._cands) if not inf for x in xs[:1]]
         if self._x is not None:
             order.insert(0, self._x)
+        if self.rest_check:  # every candidate of every half-cycle that keeps the observed states at rest
+            order = [x for inf, xs in reversed(self._cands) if inf for x in xs if self.rest_excess(x) <= REST_TOL]
+            order += [x for inf, xs in reversed(self._cands) for x in xs[:1]]
+            if self._x is not None:
+                order.insert(0, self._x)
         best = None
         for x0 in order:
             r, x = self._solve(x0, self.data)
-            if best is None or r < best[0]:
-                best = (r, x)
-            if r <= self.fit_tol:
+            key = (not self._ok(r, x), r)
+            if best is None or key < best[0]:
+                best = (key, r, x)
+            if self._ok(r, x):
                 break
-        r, x = best
+        _, r, x = best
         self._x = x
         return Context(float(x[0]), float(x[1]), self.mu_d + float(x[2]), self.mu_d), r
 
@@ -254,8 +302,12 @@ class IdentifyingPlanner(BaselinePolicy):
 
     def __init__(self, two_amp_max: float = 0.03, probe: float = PROBE, scan: int = 40, fine: int = 24,
                  grid: int = 61, starts: int = 40, fit_tol: float = 1e-5, max_probes: int = 4,
-                 margin: float = 0.0, heat_cap: float = 0.03, robust: int = ROBUST, robust_span: float = 0.1):
+                 margin: float = 0.0, heat_cap: float = 0.03, robust: int = ROBUST, robust_span: float = 0.1,
+                 rest_check: bool = False, max_refits: int = 2):
         super().__init__(two_amp_max)
+        if not (isinstance(max_refits, int) and max_refits >= 0):
+            raise ValueError(f"max_refits must be an integer >= 0, got {max_refits!r}")
+        self.max_refits = max_refits
         if not (isinstance(max_probes, int) and max_probes >= 1):
             raise ValueError(f"max_probes must be an integer >= 1, got {max_probes!r}")
         self.max_probes = max_probes
@@ -269,7 +321,7 @@ class IdentifyingPlanner(BaselinePolicy):
         self.robust, self.robust_span = robust, float(robust_span)
         self.probe = check_probe(probe, two_amp_max)
         self.planner = SimulatorPlanner(two_amp_max, scan=scan, fine=fine, margin=margin)
-        self.fit_kw = {"grid": int(grid), "starts": int(starts), "fit_tol": float(fit_tol)}
+        self.fit_kw = {"grid": int(grid), "starts": int(starts), "fit_tol": float(fit_tol), "rest_check": rest_check}
         self.dec = self.fit = None
         self.residuals: list[float] = []
 
@@ -323,7 +375,7 @@ class IdentifyingPlanner(BaselinePolicy):
         if start:
             self.fit = ContextFit(self.space, d.bounds, d.target_distance, **self.fit_kw)
             self._steps, self._heat, self._prev = 0, 0.0, obs[0]
-            self.residuals, self.context, self.inconsistent = [], None, 0
+            self.residuals, self.context, self.inconsistent, self.refits = [], None, 0, 0
             return np.array([self.probe]), state
         p, q = self._prev[None], obs[0][None]
         self._heat += abs(float(d.theta(q)[0] - d.theta(p)[0]))
@@ -341,6 +393,16 @@ class IdentifyingPlanner(BaselinePolicy):
                 return np.array([self.probe * (2.0 ** k if not self.fit.informative else 1.0)]), state
             self.context = ctx
         snap = self._snapshot(self.context, obs[0])
+        if snap is None and self.fit.rest_check:
+            if self.inconsistent or self.refits >= self.max_refits:  # stopped: no more fits (each costs a grid)
+                self.inconsistent += 1
+                return np.array([0.0]), state
+            # the estimate is wrong: fit again, keeping this state at rest too
+            self.refits += 1
+            self.fit.add_rest(d.tensions(q)[0], d.theta(q)[0])
+            self.context, r = self.fit.fit()
+            self.residuals.append(r)
+            snap = self._snapshot(self.context, obs[0])
         if snap is None:  # the estimate says the observed chain is not at rest: it is wrong, stop
             self.inconsistent += 1
             return np.array([0.0]), state

@@ -163,3 +163,26 @@ def test_a_stop_is_a_wrong_fit_not_the_observations_rounding():
     excess = (F - ctx.mu_s * cos) / (ctx.mu_s * cos)
     assert excess.max() > 1e-3 and excess.max() > 1e3 * (rounding / (ctx.mu_s * cos)).max()
     env.close()
+
+
+def test_the_rest_checked_fit_keeps_every_observed_chain_at_rest():
+    """With ``rest_check`` a fit must also keep every observed state at rest (as the physics
+    does: every half-cycle ends at rest). The true context does so to the observation's float32
+    rounding (<< REST_TOL); entry 134's wrong fit above does not, and with the check the episode
+    is fitted again and lands (measured: tan_alpha within 1e-4)."""
+    from slider_chain_agents.sysid import REST_TOL
+
+    env = make_env(TASK)
+    fit, true = _probe(env, "eval", 134, 5e-4)
+    x_true = np.array([true["tan_alpha"], true["l0"], true["mu_s"] - true["mu_d"]])
+    assert fit.rest_excess(x_true) < 1e-2 * REST_TOL
+    spec = {**parse_policy("identify", TASK)["policies"][0], "rest_check": True, "max_refits": 2}
+    assert parse_policy("identify-rest", TASK)["policies"][0] == spec
+    pol = B.make_policy(spec, env, TASK)
+    out = B.rollout(pol, env, "eval", 134)
+    assert out.success and pol.inconsistent == 0
+    assert abs(pol.context.tan_alpha - env.unwrapped.context.tan_alpha) < 1e-4
+    assert pol.fit.rest_excess([pol.context.tan_alpha, pol.context.l0, pol.context.mu_s - pol.context.mu_d]) <= REST_TOL
+    with pytest.raises(ValueError, match="rest_check"):
+        ContextFit(env.unwrapped.space, pol.dec.bounds, pol.dec.target_distance, rest_check=1)
+    env.close()
