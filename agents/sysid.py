@@ -68,7 +68,7 @@ import numpy as np
 from slider_env.chain import Chain, ChainState, RearrangementError
 from slider_env.envs.context import Context
 from slider_env.params import ChainParams
-from slider_env.physics.forces import forces_numpy, max_abs_rest_force
+from slider_env.physics.forces import max_abs_rest_force
 
 from .planner import SimulatorPlanner
 from .policy import BaselinePolicy, ObservationDecoder
@@ -79,6 +79,12 @@ __all__ = ["ContextFit", "IdentifyingPlanner", "PROBE", "ROBUST"]
 #: The perturbed copies of the reconstruction a landing swing must land from
 #: (the values the v1 tables were measured with).
 ROBUST = 4
+
+
+def positions(T: np.ndarray, l0: float, theta: float) -> np.ndarray:
+    """[N] slider positions of a chain with tensions T [N - 1] at ``theta`` under stiffness l0, up to
+    their offset (which drops out of every force): u_0 = 0, u_{n+1} - u_n = T_n + l0 theta."""
+    return np.concatenate(([0.0], np.cumsum(T + l0 * theta)))
 
 
 #: How far beyond mu_s cos(alpha) (relative) a fit with ``rest_check`` may put an observed slider's
@@ -143,7 +149,7 @@ class ContextFit:
         else:
             self._chain.set_params(p)
         c = self._chain
-        u = np.concatenate(([0.0], np.cumsum(T + p.l0 * theta)))
+        u = positions(T, p.l0, theta)
         c.set_state(ChainState(u, float(theta), 0.0), validate=False)
         self.n_sims += 1
         try:
@@ -171,8 +177,7 @@ class ContextFit:
         states = [(T, th) for T, th, _, _, _ in self.data] + [(T1, th1) for _, _, T1, th1, _ in self.data] + self.rest
         worst = -math.inf
         for T, th in states:
-            u = np.concatenate(([0.0], np.cumsum(T + l0 * th)))
-            f = float(np.max(np.abs(forces_numpy(u, t * cos, l0 * th))))
+            f = max_abs_rest_force(positions(T, l0, th), t * cos, l0 * th)
             worst = max(worst, (f - mu_s * cos) / (mu_s * cos))
         return worst
 
@@ -268,15 +273,14 @@ class ContextFit:
         while len(self._cands) < len(self.data):
             self._cands.append(self._alone(len(self._cands)))
         self.informative = any(inf for inf, _ in self._cands)
-        order = [x for inf, xs in reversed(self._cands) if inf for x in xs[:1]]
-        order += [x for inf, xs in reversed(self._cands) if not inf for x in xs[:1]]
-        if self._x is not None:
-            order.insert(0, self._x)
         if self.rest_check:  # every candidate of every half-cycle that keeps the observed states at rest
             order = [x for inf, xs in reversed(self._cands) if inf for x in xs if self.rest_excess(x) <= REST_TOL]
             order += [x for inf, xs in reversed(self._cands) for x in xs[:1]]
-            if self._x is not None:
-                order.insert(0, self._x)
+        else:
+            order = [x for inf, xs in reversed(self._cands) if inf for x in xs[:1]]
+            order += [x for inf, xs in reversed(self._cands) if not inf for x in xs[:1]]
+        if self._x is not None:
+            order.insert(0, self._x)
         best = None
         for x0 in order:
             r, x = self._solve(x0, self.data)
@@ -343,7 +347,7 @@ class IdentifyingPlanner(BaselinePolicy):
     def _model_state(self, ctx: Context, T: np.ndarray, theta: float, x: float, jump: float) -> dict:
         """The planner's snapshot of a chain at rest with tensions T at ``theta``, displacement x
         and last jump under the context ``ctx``: u from u_{n+1} - u_n = T_n + l0 theta, centred."""
-        u = np.concatenate(([0.0], np.cumsum(T + ctx.l0 * theta)))
+        u = positions(T, ctx.l0, theta)
         u -= u.mean()
         snap = copy.deepcopy(self.template)
         snap.update(context=ctx, u=u, theta=theta, offset=0.0, _x=x, _xg0=0.5 * ctx.l0 * (u.size - 1) - x,

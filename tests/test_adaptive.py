@@ -14,6 +14,7 @@ from slider_chain_agents.adapt_fit import _steps, _vector_env, fit_module, probe
 from slider_chain_agents.adaptive import CONTEXT, AdaptationModule, AdaptivePolicy, features, stiffness
 from slider_chain_agents.policy import ObservationDecoder
 from slider_chain_agents.trees import FIELDS, TreeEnsemble, load_ensembles, save_ensembles
+from test_committed_results import assert_replays
 
 TASK = "random_unjam_v1"
 
@@ -213,12 +214,4 @@ def test_the_committed_row_replays_from_the_committed_module():
     run = json.loads((path.parent / "run.json").read_text())
     assert {k: v for k, v in run["spec"].items() if k != "path"} == {k: v for k, v in spec.items() if k != "path"}
     spec["path"] = str(path)
-    env = make_env(TASK)
-    pol = B.make_policy(spec, env, TASK)
-    for bank, out in row["outcomes"].items():
-        for i in range(4):
-            got = B.rollout(pol, env, bank, i)
-            assert (got.heat, got.steps, got.success, got.displacement) == (
-                out["heat"][0, 0, i], out["steps"][0, 0, i], out["success"][0, 0, i], out["displacement"][0, 0, i]), \
-                (bank, i)
-    env.close()
+    assert_replays(TASK, row, spec, 4)

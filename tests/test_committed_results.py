@@ -75,6 +75,22 @@ def check(task: str, pairs: list, n_states: int, n_extrap: int | None = None) ->
                     assert got["displacement"][i] == pytest.approx(want["displacement"][i], rel=1e-6, abs=1e-9), where
 
 
+def assert_replays(task: str, row: dict, spec: dict, n: int) -> None:
+    """The policy of ``spec`` (a committed model's) replays the first ``n`` unperturbed episodes of
+    every set of the committed ``row`` bit for bit: heat, half-cycles, success, displacement."""
+    from slider_chain_agents import make_env
+
+    env = make_env(task)
+    pol = B.make_policy(spec, env, task)
+    for bank, out in row["outcomes"].items():
+        for i in range(n):
+            got = B.rollout(pol, env, bank, i)
+            assert (got.heat, got.steps, got.success, got.displacement) == (
+                out["heat"][0, 0, i], out["steps"][0, 0, i], out["success"][0, 0, i], out["displacement"][0, 0, i]), \
+                (bank, i)
+    env.close()
+
+
 def model(name: str) -> str:
     return f"{name}={MODELS / name / 'model.zip'}"
 
@@ -166,7 +182,7 @@ def test_random_position_v1_rows():
               (model("random_position_v1_sac_probe_s3"), "agents/models/random_position_v1_sac_probe_s*/model.zip", 2,
                False),
               # the identifying planner's fit runs in LAPACK (scipy), whose last bits are the CPU's
-              ("identify", "identify", 0, False)],
+              ("identify", "identify", 0, False), ("identify-rest", "identify-rest", 0, False)],
           n_states=2, n_extrap=1)
     check(t, [("per-state", "per-state", 0, True), ("planner", "planner", 0, True)], n_states=1, n_extrap=1)
 

@@ -13,7 +13,7 @@ from slider_chain_agents import make_env
 from slider_chain_agents.evaluate import check_policy_spec, load_result
 from slider_chain_agents.reader import PROBE, ProbeReader, ProbeThenFixed, features, fit_reader, probe_observations
 
-from test_committed_results import MODELS, RESULTS
+from test_committed_results import MODELS, RESULTS, assert_replays
 
 TASK = "random_unjam_v1"
 
@@ -121,14 +121,7 @@ def test_the_committed_row_replays_from_the_committed_regressor():
     path = MODELS / "random_unjam_v1_probe_read" / "model.pkl"
     assert B.file_digest(path) == spec["digest"]
     spec["path"] = str(path)
-    env = make_env(TASK)
-    pol = B.make_policy(spec, env, TASK)
-    for bank, out in row["outcomes"].items():
-        for i in range(3):
-            got = B.rollout(pol, env, bank, i)
-            assert (got.heat, got.steps, got.success, got.displacement) == (
-                out["heat"][0, 0, i], out["steps"][0, 0, i], out["success"][0, 0, i], out["displacement"][0, 0, i]), \
-                (bank, i)
+    assert_replays(TASK, row, spec, 3)
 
 
 def test_fit_reader_labels_the_state_after_the_probe_and_picks_its_best_margin(monkeypatch):
