@@ -5,7 +5,7 @@ PIP    := $(PY) -m pip
 STAMP  := $(VENV)/.installed
 OUT    ?= demo_out
 
-.PHONY: setup demo test test-slow bench profile reproduce-full reproduce-report agents-train agents-evaluate agents-random-train agents-random-evaluate agents-v1-train agents-v1-imitate agents-v1-probe agents-v1-adapt agents-v1-evaluate clean-cache clean
+.PHONY: setup demo test test-slow bench profile reproduce-full reproduce-report agents-train agents-evaluate agents-random-train agents-random-evaluate agents-v1-train agents-v1-imitate agents-v1-probe agents-v1-adapt agents-v1-adapt-linear agents-v1-evaluate clean-cache clean
 
 setup: $(STAMP)
 
@@ -153,6 +153,14 @@ agents-v1-adapt: setup
 	  --rows-dir slider_env/benchmark/reference/SliderChainRandom-v1 --workers 2 --replicas 3 --policy adapt
 	$(PY) -m slider_chain_agents.adapt_fit --commit agents/models/random_unjam_v1_adapt --force
 	$(PY) -m slider_chain_agents.windows --out agents/results --force
+
+# The adaptive agent with a linear base (ridge + trees on its residual, spec adapt-linear): its fit
+# (the probe the trees' fit chose), its row added to the committed table, its module committed.
+agents-v1-adapt-linear: setup
+	$(VENV)/bin/slider-chain fit-adapt --task random_unjam_v1 --base linear --curve --out agents/results --force
+	NUMBA_NUM_THREADS=1 $(VENV)/bin/slider-chain evaluate --task random_unjam_v1 --add --force --out agents/results \
+	  --rows-dir slider_env/benchmark/reference/SliderChainRandom-v1 --workers 2 --replicas 3 --policy adapt-linear
+	$(PY) -m slider_chain_agents.adapt_fit --base linear --commit agents/models/random_unjam_v1_adapt_linear --force
 
 # The v1 tables (agents/results/random_*_v1_table.md): every baseline (the supervised one and the
 # ladder included), the model-based agent, the learned rows (3 seeds pooled), the bound and the

@@ -43,12 +43,12 @@ from slider_env.envs.context import INFO_KEYS
 
 from . import components, task_spec
 from .adaptive import CONTEXT, MIN_SPREAD, AdaptationModule, AdaptivePolicy, features
-from .fits import gbm
+from .fits import gbm, ridge_gbm
 from .outputs import write_file
 from .policy import ObservationDecoder, file_digest
 from .rollouts import banks_of, cache_dir, cache_key
 from .searches import Search, select_best
-from .trees import TreeEnsemble
+from .trees import to_arrays
 
 #: The probes the fit chooses from (2A of the first half-cycle; heat = 2A: to probe / 2 and back).
 PROBES = (1e-5, 5e-5, 2e-4, 5e-4)
@@ -137,18 +137,21 @@ def _r2(y, p) -> float:
     return float(1.0 - np.mean((y - p) ** 2) / np.var(y))
 
 
-def fit_module(X: np.ndarray, Z: np.ndarray, y: np.ndarray, model=gbm) -> tuple[AdaptationModule, np.ndarray, dict]:
+def fit_module(X: np.ndarray, Z: np.ndarray, y: np.ndarray, model=gbm,
+               spread_model=gbm) -> tuple[AdaptationModule, np.ndarray, dict]:
     """(the module fitted on all rows, (the out-of-fold log thresholds [S], the out-of-fold
     spreads [S]), the R^2 of each stage) from features X [S, F], true contexts Z [S, len(CONTEXT)] and labels y (module
-    docstring, step 2); ``model`` makes an unfitted regressor (default ``fits.gbm``)."""
+    docstring, step 2); ``model`` makes the unfitted regressor of the context estimators and the
+    base (default ``fits.gbm``; ``fits.ridge_gbm`` for the linear base), ``spread_model`` the
+    spread's."""
     z_oof = np.stack([_oof(X, Z[:, j], model) for j in range(Z.shape[1])], axis=1)
     privileged = _oof(np.concatenate([Z, X], axis=1), y, model)
     y_oof = _oof(np.concatenate([z_oof, X], axis=1), y, model)
     direct = _oof(X, y, model)
-    err_oof = _oof(X, np.abs(y - y_oof), model)
-    ests = [TreeEnsemble.from_sklearn(model().fit(X, Z[:, j])) for j in range(Z.shape[1])]
-    base = TreeEnsemble.from_sklearn(model().fit(np.concatenate([z_oof, X], axis=1), y))
-    spread = TreeEnsemble.from_sklearn(model().fit(X, np.abs(y - y_oof)))
+    err_oof = _oof(X, np.abs(y - y_oof), spread_model)
+    ests = [to_arrays(model().fit(X, Z[:, j])) for j in range(Z.shape[1])]
+    base = to_arrays(model().fit(np.concatenate([z_oof, X], axis=1), y))
+    spread = to_arrays(spread_model().fit(X, np.abs(y - y_oof)))
     r2 = {f"context_{c}": _r2(Z[:, j], z_oof[:, j]) for j, c in enumerate(CONTEXT)}
     r2.update(privileged=_r2(y, privileged), adapted=_r2(y, y_oof), direct=_r2(y, direct),
               adapted_residual_std=float(np.std(y - y_oof)),
@@ -201,11 +204,25 @@ def select(task: str, probe: float, X: np.ndarray, oof: tuple, indices, progress
             "grid": [list(p) for p in grid], "grid_success": s.mean(0).tolist(), "grid_heat": h.mean(0).tolist()}
 
 
-def fit_adaptive(task: str, probes=PROBES, n_tune: int = N_TUNE, use_cache: bool = True,
-                 progress: bool = False, workers=None) -> Search:
-    """The adaptive agent (module docstring). ``best``: the policy spec {"policy": "adapt",
-    "path", "probe", "margin", "growth", "digest"}; ``extra``: per probe, the R^2 of every stage
-    and the selection; the chosen probe; the seconds of each step."""
+#: The regressors of the context estimators and the base: gradient boosting (spec ``adapt``), or
+#: a ridge regression plus gradient boosting of its residual (spec ``adapt-linear``: its affine
+#: part extrapolates beyond the training box, where trees stay constant).
+BASES = {"trees": gbm, "linear": ridge_gbm}
+#: The probes of the linear base's fit: the one the trees' fit chose (its R^2 does not depend on
+#: the probe's size, and each probe's selection costs ~6 minutes).
+LINEAR_PROBES = (1e-5,)
+
+
+def fit_adaptive(task: str, probes=None, n_tune: int = N_TUNE, use_cache: bool = True,
+                 progress: bool = False, workers=None, base: str = "trees") -> Search:
+    """The adaptive agent (module docstring). ``base``: a key of ``BASES``; ``probes`` default
+    ``PROBES`` (trees) or ``LINEAR_PROBES`` (linear). ``best``: the policy spec {"policy":
+    "adapt" or "adapt-linear", "path", "probe", "margin", "growth", "digest"}; ``extra``: per
+    probe, the R^2 of every stage and the selection; the chosen probe; the seconds of each step."""
+    if base not in BASES:
+        raise ValueError(f"base must be one of {sorted(BASES)}, got {base!r}")
+    if probes is None:
+        probes = PROBES if base == "trees" else LINEAR_PROBES
     c, spec = components(task), task_spec(task)
     if c.observer.mode != "full" or not spec.varies or spec.kwargs.get("start") != "settled":
         raise ValueError(f"the adaptive agent reads the probe's response of a chain at rest: {task} is not a "
@@ -216,7 +233,7 @@ def fit_adaptive(task: str, probes=PROBES, n_tune: int = N_TUNE, use_cache: bool
     idx = list(range(len(bank)))
     tune = idx[:n_tune]
     key = cache_key("adapt", spec.env_id, spec.kwargs, bank.fingerprint(idx), tuple(probes), BISECT, MARGINS,
-                    GROWTHS, SPREADS, n_tune, _sklearn_version())
+                    GROWTHS, SPREADS, n_tune, _sklearn_version(), *(() if base == "trees" else (base,)))
     d = cache_dir() / "adapt"
     d.mkdir(exist_ok=True)
     path, rec_path = d / f"{key}.npz", d / f"{key}.json"
@@ -239,7 +256,7 @@ def fit_adaptive(task: str, probes=PROBES, n_tune: int = N_TUNE, use_cache: bool
         Z = data["context"][:, [list(INFO_KEYS).index(k) for k in CONTEXT]]
         y = np.log(data["two_amp"]) - log_scale
         t = time.perf_counter()
-        module, (y_oof, s_oof), r2 = fit_module(X, Z, y)
+        module, (y_oof, s_oof), r2 = fit_module(X, Z, y, BASES[base])
         t_fit = time.perf_counter() - t
         t = time.perf_counter()
         sel = select(task, p, X[:n_tune], (y_oof[:n_tune], s_oof[:n_tune]), tune, progress)
@@ -252,12 +269,12 @@ def fit_adaptive(task: str, probes=PROBES, n_tune: int = N_TUNE, use_cache: bool
     p = params[j]
     fitted[p].save(path)
     sel = per[p]["selection"]
-    best = {"policy": "adapt", "path": str(path), "probe": p, "margin": sel["margin"], "growth": sel["growth"],
+    best = {"policy": "adapt" if base == "trees" else f"adapt-{base}", "path": str(path), "probe": p, "margin": sel["margin"], "growth": sel["growth"],
             "spread": sel["spread"], "digest": file_digest(path)}
-    search = Search("adapt", task, "train", len(tune), params, [per[q]["selection"]["success"] for q in params],
+    search = Search(best["policy"], task, "train", len(tune), params, [per[q]["selection"]["success"] for q in params],
                     [per[q]["selection"]["heat"] for q in params], best, sel["success"], sel["heat"],
                     time.perf_counter() - t0, {"probe": p, "per_probe": {f"{q:g}": per[q] for q in params},
-                                               "n_fit": len(idx)})
+                                               "n_fit": len(idx), "base": base})
     write_file(rec_path, json.dumps({"digest": best["digest"], "search": search.to_dict()}, indent=1).encode())
     return search
 
@@ -333,7 +350,7 @@ def data_curve(task: str, search: Search, sizes=CURVE_SIZES, use_cache: bool = T
     for n in sizes:
         if n > len(idx):
             continue
-        module, (y_oof, s_oof), r2 = fit_module(X[:n], Z[:n], y[:n])
+        module, (y_oof, s_oof), r2 = fit_module(X[:n], Z[:n], y[:n], BASES[search.extra.get("base", "trees")])
         yt, st = module.log_threshold(X[:n_tune]), module.spread(X[:n_tune])
         k = min(n, n_tune)
         yt[:k], st[:k] = y_oof[:k], s_oof[:k]
@@ -359,7 +376,7 @@ def curve_markdown(curve: dict) -> str:
                                f"{curve['probe']:g}); thresholds out of fold or from entries the fit has not seen.\n")
 
 
-def commit(task: str, out, force: bool = False) -> Path:
+def commit(task: str, out, force: bool = False, base: str = "trees") -> Path:
     """Copy the fitted module (``fit_adaptive``, cached) to ``out/module.npz`` with
     ``out/run.json`` (its spec, the fit's record, versions); refuses to replace them unless
     ``force``."""
@@ -372,16 +389,20 @@ def commit(task: str, out, force: bool = False) -> Path:
     for f in ("module.npz", "run.json"):
         if (out / f).exists() and not force:
             raise ValueError(f"{out / f} exists (--force replaces it)")
-    r = fit_adaptive(task)
+    r = fit_adaptive(task, base=base)
     out.mkdir(parents=True, exist_ok=True)
     tmp = out / f"module.npz.{os.getpid()}.tmp"
     shutil.copyfile(r.best["path"], tmp)
     os.replace(tmp, out / "module.npz")
     spec = {**r.best, "path": str(out / "module.npz")}
+    gb = "sklearn HistGradientBoostingRegressor(max_iter=300, learning_rate=0.05, random_state=0)"
+    reg = (f"{gb}, saved as arrays (trees.TreeEnsemble)" if base == "trees" else
+           f"context estimators and base: a ridge regression (StandardScaler, RidgeCV over fits.RIDGE_ALPHAS) plus "
+           f"{gb} on its residual, saved as arrays (trees.LinearTrees); spread: {gb} (trees.TreeEnsemble)")
     run = {"agent": "adaptive, RMA (agents/adaptive.py, agents/adapt_fit.py)", "task": task,
-           "env_id": task_spec(task).env_id, "command": f"slider-chain fit-adapt --task {task}", "spec": spec,
-           "regressor": "sklearn HistGradientBoostingRegressor(max_iter=300, learning_rate=0.05, random_state=0), "
-                        "saved as arrays (trees.TreeEnsemble)",
+           "env_id": task_spec(task).env_id,
+           "command": f"slider-chain fit-adapt --task {task}" + ("" if base == "trees" else f" --base {base}"),
+           "spec": spec, "regressor": reg,
            "seed": "none: the fit has no random part (KFold(5, shuffle, random_state=0) for the out-of-fold stages)",
            "search": r.to_dict(), "versions": {"sklearn": sklearn.__version__, "numpy": np.__version__,
                                                "python": platform.python_version()}}
@@ -397,9 +418,10 @@ def main(argv=None) -> int:
     p.add_argument("--task", default="random_unjam_v1")
     p.add_argument("--commit", required=True, metavar="DIR", help="the model directory")
     p.add_argument("--force", action="store_true", help="replace the files DIR holds")
+    p.add_argument("--base", choices=sorted(BASES), default="trees", help="the fit's base (fit-adapt --base)")
     a = p.parse_args(argv)
     try:
-        print(f"wrote {commit(a.task, a.commit, a.force)}/module.npz, run.json")
+        print(f"wrote {commit(a.task, a.commit, a.force, a.base)}/module.npz, run.json")
     except ValueError as e:
         raise SystemExit(f"error: {e}") from None
     return 0

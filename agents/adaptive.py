@@ -20,7 +20,9 @@ The adaptation module is RMA's (rapid motor adaptation): trained on the training
 true context is known, it maps what a policy has seen (the reset view and the view after the
 probe) to what the privileged policy would read (the context), and its output feeds a base
 regressor of the threshold; ``adapt_fit`` fits both and the end-to-end refit of the base on the
-estimator's out-of-fold output. Both are ``trees.TreeEnsemble`` files (arrays, no pickle).
+estimator's out-of-fold output. Both are ``trees.TreeEnsemble`` files (arrays, no pickle); with
+the linear base (spec ``adapt-linear``) the estimators and the base are ``trees.LinearTrees``
+(a ridge regression plus trees on its residual), which extrapolate beyond the training box.
 
 Features (``features``), from the tensions T_n (n = 0..N-2) of the two views: the force of the
 springs on each slider, f_n = T_n - T_{n-1} (T_{-1} = T_{N-1} = 0; the settled chain's friction
@@ -72,7 +74,7 @@ class AdaptationModule:
     estimators z_j(x) (one ensemble per ``CONTEXT`` entry), the base regressor g(z, x) and the
     spread s(x) (the expected |error| of g, floored at ``MIN_SPREAD``)."""
 
-    def __init__(self, estimators: list, base: TreeEnsemble, spread: TreeEnsemble, n_features: int):
+    def __init__(self, estimators: list, base, spread: TreeEnsemble, n_features: int):
         if len(estimators) != len(CONTEXT):
             raise ValueError(f"the adaptation module has {len(CONTEXT)} context estimators, got {len(estimators)}")
         for e in estimators:
@@ -101,8 +103,14 @@ class AdaptationModule:
 
     @classmethod
     def load(cls, path) -> "AdaptationModule":
-        """The module of a file written by ``save`` (arrays only: ``trees.load_ensembles``)."""
-        e = load_ensembles(path, ("base", "spread", *CONTEXT))
+        """The module of a file written by ``save`` (arrays only: ``trees.load_ensembles``); its
+        context estimators and base are ``LinearTrees`` when the file holds their affine parts."""
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                linear = ("base", *CONTEXT) if "base/coef" in z.files else ()
+        except (OSError, ValueError, EOFError) as err:
+            raise ValueError(f"{path}: not a tree ensemble file ({err})") from None
+        e = load_ensembles(path, ("base", "spread", *CONTEXT), linear)
         try:
             return cls([e[c] for c in CONTEXT], e["base"], e["spread"], e[CONTEXT[0]].n_features)
         except ValueError as err:

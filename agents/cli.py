@@ -318,24 +318,28 @@ def register_adapt(sub) -> None:
         from .adapt_fit import curve_markdown, data_curve, fit_adaptive
         from .outputs import write_file
 
+        stem = f"adapt_curve_{a.task}" if a.base == "trees" else f"adapt_{a.base}_curve_{a.task}"
         if a.curve:
             check_output_dir("--out", a.out)
-            for f in (f"adapt_curve_{a.task}.json", f"adapt_curve_{a.task}.md"):
+            for f in (f"{stem}.json", f"{stem}.md"):
                 if (Path(a.out) / f).exists() and not a.force:
                     raise ValueError(f"--out {a.out} already holds {f} (--force replaces it)")
-        r = fit_adaptive(a.task, use_cache=not a.no_cache, progress=not a.quiet)
+        r = fit_adaptive(a.task, use_cache=not a.no_cache, progress=not a.quiet, base=a.base)
         print(f"{r.best} (train: success {r.best_success_rate:.4f}, mean heat {1e3 * r.best_mean_heat:.4f}e-3)")
         if a.curve:
             c = data_curve(a.task, r, use_cache=not a.no_cache, progress=not a.quiet)
             Path(a.out).mkdir(parents=True, exist_ok=True)
-            write_file(Path(a.out) / f"adapt_curve_{a.task}.json", json.dumps(c, indent=1) + "\n")
-            write_file(Path(a.out) / f"adapt_curve_{a.task}.md", curve_markdown(c))
+            write_file(Path(a.out) / f"{stem}.json", json.dumps(c, indent=1) + "\n")
+            write_file(Path(a.out) / f"{stem}.md", curve_markdown(c))
             print(curve_markdown(c))
         return 0
 
     p = sub.add_parser("fit-adapt", help="fit the adaptive (RMA) agent of a v1 unjam task (cached), and its data curve")
     p.add_argument("--task", choices=[t for t in _varying_tasks() if task_spec(t).kwargs.get("start") == "settled"
                                       and task_spec(t).env_task == "unjam"], required=True)
+    p.add_argument("--base", choices=("trees", "linear"), default="trees",
+                   help="the context estimators' and the base's regressor: trees (spec adapt) or a ridge "
+                        "regression plus trees on its residual (spec adapt-linear)")
     p.add_argument("--curve", action="store_true", help="also the learning curve over the train entries (into --out)")
     p.add_argument("--out", default=config.OUT_ROOT, help="directory of the curve's JSON and markdown")
     p.add_argument("--force", action="store_true", help="replace the curve files --out holds")

@@ -29,6 +29,38 @@ def gbm():
     return HistGradientBoostingRegressor(max_iter=300, learning_rate=0.05, random_state=0)
 
 
+#: The ridge's penalties (chosen by its own leave-one-out cross-validation, ``RidgeCV``).
+RIDGE_ALPHAS = tuple(float(a) for a in np.logspace(-4, 3, 15))
+_RIDGE_BOOST = []
+
+
+def ridge_gbm():
+    """An unfitted ``RidgeBoost``: a ridge regression of standardised features (``RIDGE_ALPHAS``),
+    then ``gbm()`` on its residual; ``predict`` is their sum (``trees.LinearTrees`` its arrays).
+    The affine part carries a trend beyond the training data, where trees alone stay constant."""
+    if not _RIDGE_BOOST:
+        from sklearn.base import BaseEstimator, RegressorMixin
+        from sklearn.linear_model import RidgeCV
+        from sklearn.pipeline import make_pipeline
+        from sklearn.preprocessing import StandardScaler
+
+        class RidgeBoost(RegressorMixin, BaseEstimator):
+            def __init__(self, alphas=RIDGE_ALPHAS):
+                self.alphas = alphas
+
+            def fit(self, X, y):
+                self.linear_ = make_pipeline(StandardScaler(), RidgeCV(alphas=self.alphas)).fit(X, y)
+                self.trees_ = gbm().fit(X, np.asarray(y) - self.linear_.predict(X))
+                self.n_features_in_ = self.trees_.n_features_in_
+                return self
+
+            def predict(self, X):
+                return self.linear_.predict(X) + self.trees_.predict(X)
+
+        _RIDGE_BOOST.append(RidgeBoost)
+    return _RIDGE_BOOST[0]()
+
+
 def fit_with_margin(what: str, kind: str, task: str, idx: list, X: np.ndarray, y: np.ndarray, key_parts: tuple,
                     t0: float, *, base: dict | None = None, label: str, spec_extra: dict | None = None,
                     extra: dict | None = None, workers=None, use_cache: bool = True, progress: bool = False) -> Search:

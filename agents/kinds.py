@@ -165,6 +165,17 @@ def _resolve_adapt(task, nums, kw):
                     {}, {"search": res.to_dict()})
 
 
+def _resolve_adapt_linear(task, nums, kw):
+    from .adapt_fit import fit_adaptive
+
+    res = fit_adaptive(task, base="linear", **{k: v for k, v in kw.items() if k != "workers"})
+    b, r2 = res.best, res.extra["per_probe"][f"{res.best['probe']:g}"]["r2"]
+    return Resolved([b], f"adaptive, RMA, linear + trees (a probe of 2A = {1e3 * b['probe']:g}e-3, a swing read by a "
+                         f"ridge-plus-trees adaptation module: out-of-fold R² {r2['adapted']:.2f}, margin "
+                         f"{b['margin']:+.2f} + {b['spread']:g} x its spread, retry x {b['growth']:g})",
+                    {}, {"search": res.to_dict()})
+
+
 def _make_per_state(spec, env, task):
     raise ValueError("per-state is a bound: each state plays its own best fixed amplitude (evaluate makes it)")
 
@@ -256,6 +267,9 @@ register(Kind("probe-read", "a probe, then one swing regressed on the views befo
 register(Kind("adapt", "RMA: a probe chosen by the fit, the context estimated from the views by a learned adaptation "
               "module, a base regressor of the swing on it, a learned retry", _make_learned("adaptive", "AdaptivePolicy"),
               _resolve_adapt, row="learned", reads="full view", applies=_unjam_settled("adapt")))
+register(Kind("adapt-linear", "adapt with a ridge regression plus trees on its residual as the context estimators and "
+              "the base (they extrapolate beyond the training box)", _make_learned("adaptive", "AdaptivePolicy"),
+              _resolve_adapt_linear, row="learned", reads="full view", applies=_unjam_settled("adapt-linear")))
 register(Kind("per-state", "each state's own best fixed amplitude (a bound: it has seen every outcome)",
               _make_per_state, _resolve_per_state, row="bound", reads="the future"))
 register(Kind("planner", "plans of one or two swings searched on a copy of the env (a ceiling)", _make_planner,

@@ -9,6 +9,11 @@ each tree's nodes are (feature, threshold, left, right, is_leaf, value), a row g
 ``allow_pickle=False`` and checks every array (shapes, dtypes, child indices in range, a leaf at
 the end of every path: no loop), so that a file from elsewhere runs no code and a malformed one is
 refused in one line. ``predict`` equals scikit-learn's ``predict`` on finite inputs (a test).
+
+``LinearTrees`` is an affine map plus such an ensemble on its residual (``fits.RidgeBoost``: a
+ridge regression, then gradient boosting of what it leaves): the affine part extrapolates beyond
+the training data where trees stay constant. It is saved beside the ensembles with two more
+arrays, "<name>/coef" [n_features] and "<name>/intercept" (the ridge in the raw feature units).
 """
 
 from __future__ import annotations
@@ -24,6 +29,8 @@ import numpy as np
 FIELDS = {"feature": np.int64, "threshold": np.float64, "left": np.int64, "right": np.int64,
           "is_leaf": np.bool_, "value": np.float64, "roots": np.int64, "baseline": np.float64,
           "n_features": np.int64}
+#: The affine part of a ``LinearTrees`` (saved with the ``FIELDS`` of its residual ensemble).
+LINEAR_FIELDS = {"coef": np.float64, "intercept": np.float64}
 #: Largest depth a saved tree may have (scikit-learn's default trees are far shallower).
 MAX_DEPTH = 64
 
@@ -81,8 +88,45 @@ class TreeEnsemble:
 
 
 
+class LinearTrees:
+    """x . coef + intercept + trees(x) (module docstring); ``trees`` a ``TreeEnsemble``."""
+
+    def __init__(self, coef, intercept, trees: TreeEnsemble):
+        coef, intercept = np.asarray(coef), np.asarray(intercept)
+        if coef.dtype != np.float64 or intercept.dtype != np.float64:
+            raise ValueError(f"coef and intercept must be float64, got {coef.dtype}, {intercept.dtype}")
+        if coef.shape != (trees.n_features,) or intercept.shape != ():
+            raise ValueError(f"coef must have shape ({trees.n_features},) and intercept be a scalar, got "
+                             f"{coef.shape}, {intercept.shape}")
+        if not (np.all(np.isfinite(coef)) and np.isfinite(intercept)):
+            raise ValueError("coef and intercept must be finite")
+        coef.setflags(write=False)
+        self.coef, self.intercept, self.trees, self.n_features = coef, float(intercept), trees, trees.n_features
+        self.a = {**trees.a, "coef": coef, "intercept": np.array(self.intercept)}
+
+    @classmethod
+    def from_sklearn(cls, model) -> "LinearTrees":
+        """From a fitted ``fits.RidgeBoost``: its pipeline's scaler folded into the ridge's weights."""
+        scaler, ridge = model.linear_.named_steps["standardscaler"], model.linear_.named_steps["ridgecv"]
+        coef = np.asarray(ridge.coef_, np.float64) / scaler.scale_
+        intercept = float(ridge.intercept_) - float(np.dot(coef, scaler.mean_))
+        return cls(coef, np.array(intercept), TreeEnsemble.from_sklearn(model.trees_))
+
+    def predict(self, X) -> np.ndarray:
+        """[K] float64 predictions of [K, n_features] finite inputs."""
+        t = self.trees.predict(X)
+        return np.asarray(X, dtype=np.float64) @ self.coef + self.intercept + t
+
+
+def to_arrays(model):
+    """The array form of a fitted regressor: ``LinearTrees`` of a ``fits.RidgeBoost``, else
+    ``TreeEnsemble`` (a ``HistGradientBoostingRegressor``)."""
+    return LinearTrees.from_sklearn(model) if hasattr(model, "linear_") else TreeEnsemble.from_sklearn(model)
+
+
 def save_ensembles(path, ensembles: dict) -> None:
-    """Write named ensembles to one ``.npz`` (arrays "<name>/<field>") atomically."""
+    """Write named ensembles (``TreeEnsemble`` or ``LinearTrees``) to one ``.npz`` (arrays
+    "<name>/<field>") atomically."""
     path = Path(path)
     buf = io.BytesIO()
     np.savez(buf, **{f"{name}/{k}": v for name, e in ensembles.items() for k, v in e.a.items()})
@@ -91,15 +135,19 @@ def save_ensembles(path, ensembles: dict) -> None:
     os.replace(tmp, path)
 
 
-def load_ensembles(path, names) -> dict:
+def load_ensembles(path, names, linear=()) -> dict:
     """The ensembles ``names`` of a file written by ``save_ensembles`` (no pickle: ``ValueError``
-    naming the file when it is not such a file, holds other arrays or a malformed ensemble)."""
+    naming the file when it is not such a file, holds other arrays or a malformed ensemble); the
+    names in ``linear`` are ``LinearTrees`` (their ``LINEAR_FIELDS`` too), the others ``TreeEnsemble``."""
     try:
         with np.load(path, allow_pickle=False) as z:
             arrays = {k: z[k] for k in z.files}
     except (OSError, ValueError, EOFError) as e:
         raise ValueError(f"{path}: not a tree ensemble file ({e})") from None
-    want = {f"{n}/{k}" for n in names for k in FIELDS}
+    linear = set(linear)
+    if not linear <= set(names):
+        raise ValueError(f"the linear ensembles {sorted(linear)} must be among {sorted(names)}")
+    want = {f"{n}/{k}" for n in names for k in (FIELDS | LINEAR_FIELDS if n in linear else FIELDS)}
     if set(arrays) != want:
         raise ValueError(f"{path}: a file of the ensembles {sorted(names)} holds exactly their arrays, got "
                          f"{sorted(set(arrays) ^ want)[:4]} in difference")
@@ -107,6 +155,8 @@ def load_ensembles(path, names) -> dict:
     for n in names:
         try:
             out[n] = TreeEnsemble({k: arrays[f"{n}/{k}"] for k in FIELDS})
+            if n in linear:
+                out[n] = LinearTrees(arrays[f"{n}/coef"], arrays[f"{n}/intercept"], out[n])
         except ValueError as e:
             raise ValueError(f"{path}: ensemble {n!r}: {e}") from None
     return out

@@ -13,7 +13,7 @@ from slider_chain_agents import make_env
 from slider_chain_agents.adapt_fit import _steps, _vector_env, fit_module, probe_data
 from slider_chain_agents.adaptive import CONTEXT, AdaptationModule, AdaptivePolicy, features, stiffness
 from slider_chain_agents.policy import ObservationDecoder
-from slider_chain_agents.trees import FIELDS, TreeEnsemble, load_ensembles, save_ensembles
+from slider_chain_agents.trees import FIELDS, LinearTrees, TreeEnsemble, load_ensembles, save_ensembles, to_arrays
 from test_committed_results import assert_replays
 
 TASK = "random_unjam_v1"
@@ -37,6 +37,36 @@ def test_tree_ensemble_predicts_as_sklearn_and_round_trips(tmp_path):
     save_ensembles(tmp_path / "m.npz", {"a": t, "b": t})
     back = load_ensembles(tmp_path / "m.npz", ("a", "b"))
     assert np.array_equal(back["a"].predict(Xt), t.predict(Xt))
+
+
+def test_linear_trees_predict_as_their_fit_extrapolate_and_round_trip(tmp_path):
+    """``fits.ridge_gbm`` as arrays (``LinearTrees``): its predictions to the last bits of a sum of
+    300 trees and a 6-term dot product (1e-12 of O(10) values); far outside the training box a
+    linear trend is followed by the affine part, where trees alone stay at their edge value."""
+    from slider_chain_agents.fits import gbm, ridge_gbm
+
+    r = np.random.default_rng(0)
+    X = r.uniform(-1, 1, size=(800, 6))
+    y = 2.0 * X[:, 0] - X[:, 1] + 0.3 * np.sin(3 * X[:, 2]) + 0.01 * r.normal(size=800)
+    m = ridge_gbm().fit(X, y)
+    t = to_arrays(m)
+    assert isinstance(t, LinearTrees) and isinstance(to_arrays(gbm().fit(X, y)), TreeEnsemble)
+    Xt = r.uniform(-1.5, 1.5, size=(300, 6))
+    assert np.abs(t.predict(Xt) - m.predict(Xt)).max() < 1e-12
+    far = np.zeros((1, 6))
+    far[0, 0] = 1.5  # 25 % of the box's width beyond its edge: truth 3.0
+    assert abs(t.predict(far)[0] - 3.0) < 0.15 and abs(to_arrays(gbm().fit(X, y)).predict(far)[0] - 3.0) > 0.5
+    save_ensembles(tmp_path / "m.npz", {"a": t, "b": t.trees})
+    back = load_ensembles(tmp_path / "m.npz", ("a", "b"), linear=("a",))
+    assert np.array_equal(back["a"].predict(Xt), t.predict(Xt)) and isinstance(back["b"], TreeEnsemble)
+    with pytest.raises(ValueError, match="exactly their arrays"):
+        load_ensembles(tmp_path / "m.npz", ("a", "b"))  # the affine arrays are not a tree's
+    with pytest.raises(ValueError, match="exactly their arrays"):
+        load_ensembles(tmp_path / "m.npz", ("a", "b"), linear=("a", "b"))
+    with pytest.raises(ValueError, match="coef"):
+        LinearTrees(np.zeros(5), np.array(0.0), t.trees)
+    with pytest.raises(ValueError, match="finite"):
+        LinearTrees(np.full(6, np.nan), np.array(0.0), t.trees)
 
 
 def _arrays(t):
@@ -196,22 +226,28 @@ def test_evaluate_add_keeps_the_earlier_rows(tmp_path):
 
 
 # ---- the committed row ------------------------------------------------------------------------
-def test_the_committed_row_replays_from_the_committed_module():
-    """The committed module (``agents/models/random_unjam_v1_adapt``) is the row's (its digest,
-    and a file of arrays) and replays the row's first episodes of every set bit for bit."""
+@pytest.mark.parametrize("spec_name, model_dir", [("adapt", "random_unjam_v1_adapt"),
+                                                   ("adapt-linear", "random_unjam_v1_adapt_linear")])
+def test_the_committed_row_replays_from_the_committed_module(spec_name, model_dir):
+    """Each committed module (``agents/models/random_unjam_v1_adapt``, ``..._adapt_linear``) is
+    its row's (its digest, and a file of arrays) and replays the row's first episodes of every
+    set bit for bit."""
     from pathlib import Path
 
     from slider_chain_agents import baselines as B
     from slider_chain_agents.evaluate import load_result
 
     root = Path(__file__).resolve().parents[1] / "agents"
-    rows = [r for r in load_result(root / "results" / f"{TASK}_eval.json")["rows"] if r["spec"] == "adapt"]
+    rows = [r for r in load_result(root / "results" / f"{TASK}_eval.json")["rows"] if r["spec"] == spec_name]
     assert len(rows) == 1
     row = rows[0]
     spec = dict(row["policies"][0])
-    path = root / "models" / "random_unjam_v1_adapt" / "module.npz"
+    path = root / "models" / model_dir / "module.npz"
     assert B.file_digest(path) == spec["digest"]
     run = json.loads((path.parent / "run.json").read_text())
     assert {k: v for k, v in run["spec"].items() if k != "path"} == {k: v for k, v in spec.items() if k != "path"}
+    module = AdaptationModule.load(path)
+    kind = LinearTrees if spec_name == "adapt-linear" else TreeEnsemble
+    assert all(isinstance(m, kind) for m in (module.base, *module.estimators))
     spec["path"] = str(path)
     assert_replays(TASK, row, spec, 4)
