@@ -5,7 +5,7 @@ PIP    := $(PY) -m pip
 STAMP  := $(VENV)/.installed
 OUT    ?= demo_out
 
-.PHONY: setup demo test test-slow bench profile reproduce-full reproduce-report agents-train agents-evaluate agents-random-train agents-random-evaluate agents-v1-train agents-v1-imitate agents-v1-probe agents-v1-adapt agents-v1-adapt-linear agents-v1-evaluate clean-cache clean
+.PHONY: setup demo test test-slow bench profile reproduce-full reproduce-report agents-train agents-evaluate agents-random-train agents-random-evaluate agents-v1-train agents-v1-imitate agents-v1-probe agents-v1-adapt agents-v1-adapt-linear agents-v1-identify-rest agents-v1-evaluate clean-cache clean
 
 setup: $(STAMP)
 
@@ -161,6 +161,15 @@ agents-v1-adapt-linear: setup
 	NUMBA_NUM_THREADS=1 $(VENV)/bin/slider-chain evaluate --task random_unjam_v1 --add --force --out agents/results \
 	  --rows-dir slider_env/benchmark/reference/SliderChainRandom-v1 --workers 2 --replicas 3 --policy adapt-linear
 	$(PY) -m slider_chain_agents.adapt_fit --base linear --commit agents/models/random_unjam_v1_adapt_linear --force
+
+# The rest-checked identifying planner (spec identify-rest, not learned): its rows added to both v1
+# tables (the other rows kept as they are).
+agents-v1-identify-rest: setup
+	NUMBA_NUM_THREADS=1 $(VENV)/bin/slider-chain evaluate --task random_unjam_v1 --add --force --out agents/results \
+	  --rows-dir slider_env/benchmark/reference/SliderChainRandom-v1 --workers 2 --replicas 3 --policy identify-rest
+	NUMBA_NUM_THREADS=1 $(VENV)/bin/slider-chain evaluate --task random_position_v1 --add --force --out agents/results \
+	  --rows-dir slider_env/benchmark/reference/SliderChainRandomPosition-v1 --workers 2 --replicas 3 \
+	  --n-extrap 128 --policy identify-rest
 
 # The v1 tables (agents/results/random_*_v1_table.md): every baseline (the supervised one and the
 # ladder included), the model-based agent, the learned rows (3 seeds pooled), the bound and the
