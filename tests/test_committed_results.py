@@ -211,11 +211,15 @@ def test_committed_statistics_follow_from_the_committed_outcomes(task):
         assert table == res["table_markdown"] == (RESULTS / f"{task}_table.md").read_text().rstrip("\n")
 
 
+#: The adaptive agents' committed modules, by spec.
+ADAPTIVE_MODELS = {"adapt": "random_unjam_v1_adapt", "adapt-linear": "random_unjam_v1_adapt_linear"}
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("task", ["random_unjam_v1", "random_position_v1"])
 def test_whole_v1_rows_replay_through_score(task):
     """Every committed episode (every set, seed and replica) of the v1 rows whose policy is a
-    rule of the observation or a committed SB3 model, replayed through the benchmark's
+    rule of the observation, a committed SB3 model or a committed adaptive module, replayed through the benchmark's
     ``score`` (one chain at a time, as the tables): the rules bit for bit, the networks with the
     committed half-cycles and outcomes and heat to 1e-6 (their float32 kernels' last bits are
     the CPU's)."""
@@ -228,11 +232,15 @@ def test_whole_v1_rows_replay_through_score(task):
     res = committed(task)
     env_id, R = task_spec(task).env_id, res["replicas"]
     for r in res["rows"]:
-        if r["spec"] in ("per-state", "planner", "identify", "supervised", "model", "probe-read"):
-            continue  # bound to the env or to the agents' cache of fitted regressors: test_committed_rows above
+        if r["spec"] in ("per-state", "planner", "identify", "identify-rest", "supervised", "model", "probe-read"):
+            continue  # bound to the env, to LAPACK or to the agents' cache of fitted regressors: the tests above
         pols = []
         for p in r["policies"]:
             spec = {k: v for k, v in p.items() if k not in ("replica", "noise")}
+            if r["spec"] in ADAPTIVE_MODELS:  # the committed module, not the fit's cache that the row names
+                path = MODELS / ADAPTIVE_MODELS[r["spec"]] / "module.npz"
+                assert B.file_digest(path) == spec["digest"], r["label"]
+                spec["path"] = str(path)
             env = make_env(task, **(r["env_kwargs"] or {}))
             pols.append(B.make_policy(spec, env, task))
         exact = r["kind"] != "learned"
