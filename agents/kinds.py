@@ -154,26 +154,24 @@ def _resolve_probe_read(task, nums, kw):
                     {}, {"search": res.to_dict()})
 
 
-def _resolve_adapt(task, nums, kw):
-    from .adapt_fit import fit_adaptive
+def _resolve_adaptive(base: str, name: str, probe: str, module: str):
+    """The resolver of the adaptive agent with ``base`` (``adapt_fit.BASES``); its row's label is
+    ``name (a <probe> of 2A = ..., a swing read by <module>: ...)``."""
+    def resolve(task, nums, kw):
+        from .adapt_fit import fit_adaptive
 
-    res = fit_adaptive(task, **{k: v for k, v in kw.items() if k != "workers"})
-    b, r2 = res.best, res.extra["per_probe"][f"{res.best['probe']:g}"]["r2"]
-    return Resolved([b], f"adaptive, RMA (a learned probe of 2A = {1e3 * b['probe']:g}e-3, a swing read by the adaptation "
-                         f"module: out-of-fold R² {r2['adapted']:.2f}, margin {b['margin']:+.2f} + {b['spread']:g} x its "
-                         f"spread, retry x {b['growth']:g})",
-                    {}, {"search": res.to_dict()})
+        res = fit_adaptive(task, base=base, **{k: v for k, v in kw.items() if k != "workers"})
+        b, r2 = res.best, res.extra["per_probe"][f"{res.best['probe']:g}"]["r2"]
+        return Resolved([b], f"{name} ({probe} of 2A = {1e3 * b['probe']:g}e-3, a swing read by {module}: out-of-fold "
+                             f"R² {r2['adapted']:.2f}, margin {b['margin']:+.2f} + {b['spread']:g} x its spread, retry "
+                             f"x {b['growth']:g})",
+                        {}, {"search": res.to_dict()})
+    return resolve
 
 
-def _resolve_adapt_linear(task, nums, kw):
-    from .adapt_fit import fit_adaptive
-
-    res = fit_adaptive(task, base="linear", **{k: v for k, v in kw.items() if k != "workers"})
-    b, r2 = res.best, res.extra["per_probe"][f"{res.best['probe']:g}"]["r2"]
-    return Resolved([b], f"adaptive, RMA, linear + trees (a probe of 2A = {1e3 * b['probe']:g}e-3, a swing read by a "
-                         f"ridge-plus-trees adaptation module: out-of-fold R² {r2['adapted']:.2f}, margin "
-                         f"{b['margin']:+.2f} + {b['spread']:g} x its spread, retry x {b['growth']:g})",
-                    {}, {"search": res.to_dict()})
+_resolve_adapt = _resolve_adaptive("trees", "adaptive, RMA", "a learned probe", "the adaptation module")
+_resolve_adapt_linear = _resolve_adaptive("linear", "adaptive, RMA, linear + trees", "a probe",
+                                          "a ridge-plus-trees adaptation module")
 
 
 def _make_per_state(spec, env, task):
