@@ -5,7 +5,7 @@ PIP    := $(PY) -m pip
 STAMP  := $(VENV)/.installed
 OUT    ?= demo_out
 
-.PHONY: setup demo test test-slow bench profile reproduce-full reproduce-report agents-train agents-evaluate agents-random-train agents-random-evaluate agents-v1-train agents-v1-imitate agents-v1-probe agents-v1-adapt agents-v1-adapt-linear agents-v1-identify-rest agents-v1-evaluate clean-cache clean
+.PHONY: setup demo test test-slow bench profile reproduce-full reproduce-report agents-train agents-evaluate agents-random-train agents-random-evaluate agents-v1-train agents-v1-imitate agents-v1-probe agents-v1-adapt agents-v1-adapt-linear agents-v1-land agents-v1-identify-rest agents-v1-evaluate clean-cache clean
 
 setup: $(STAMP)
 
@@ -162,14 +162,23 @@ agents-v1-adapt-linear: setup
 	  --rows-dir slider_env/benchmark/reference/SliderChainRandom-v1 --workers 2 --replicas 3 --policy adapt-linear
 	$(PY) -m slider_chain_agents.adapt_fit --base linear --commit agents/models/random_unjam_v1_adapt_linear --force
 
+# The learned lander of v1 position (spec land): its fit (the training chains' landing windows,
+# cached in chunks) and learning curve, its row added to the committed table, its module committed;
+# then the DAgger round measured (not the committed lander: its curve beside).
+agents-v1-land: setup
+	$(VENV)/bin/slider-chain fit-land --task random_position_v1 --curve --out agents/results --force
+	NUMBA_NUM_THREADS=1 $(VENV)/bin/slider-chain evaluate --task random_position_v1 --add --force --out agents/results \
+	  --rows-dir slider_env/benchmark/reference/SliderChainRandomPosition-v1 --workers 2 --replicas 3 --policy land
+	$(PY) -m slider_chain_agents.lander_fit --commit agents/models/random_position_v1_land --force
+	$(VENV)/bin/slider-chain fit-land --task random_position_v1 --dagger-rounds 1 --curve --out agents/results --force
+
 # The rest-checked identifying planner (spec identify-rest, not learned): its rows added to both v1
 # tables (the other rows kept as they are).
 agents-v1-identify-rest: setup
 	NUMBA_NUM_THREADS=1 $(VENV)/bin/slider-chain evaluate --task random_unjam_v1 --add --force --out agents/results \
 	  --rows-dir slider_env/benchmark/reference/SliderChainRandom-v1 --workers 2 --replicas 3 --policy identify-rest
 	NUMBA_NUM_THREADS=1 $(VENV)/bin/slider-chain evaluate --task random_position_v1 --add --force --out agents/results \
-	  --rows-dir slider_env/benchmark/reference/SliderChainRandomPosition-v1 --workers 2 --replicas 3 \
-	  --n-extrap 128 --policy identify-rest
+	  --rows-dir slider_env/benchmark/reference/SliderChainRandomPosition-v1 --workers 2 --replicas 3 --policy identify-rest
 
 # The v1 tables (agents/results/random_*_v1_table.md): every baseline (the supervised one and the
 # ladder included), the model-based agent, the learned rows (3 seeds pooled), the bound and the

@@ -65,11 +65,12 @@ N_TUNE = 2048
 ROWS = 512
 
 
-def _vector_env(task: str, rows: int):
+def _vector_env(task: str, rows: int, autoreset_mode: str = "Disabled"):
+    """The native vector env of ``task``'s registered kwargs, ``rows`` rows (the fits' episodes)."""
     from slider_env.envs.registration import MAX_EPISODE_STEPS
     from slider_env.envs.vector import SliderChainVectorEnv
 
-    return SliderChainVectorEnv(num_envs=rows, max_episode_steps=MAX_EPISODE_STEPS, autoreset_mode="Disabled",
+    return SliderChainVectorEnv(num_envs=rows, max_episode_steps=MAX_EPISODE_STEPS, autoreset_mode=autoreset_mode,
                                 **task_spec(task).kwargs)
 
 

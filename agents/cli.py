@@ -309,30 +309,69 @@ def register_model(sub) -> None:
     p.set_defaults(func=cmd)
 
 
+def _fit_and_curve(a, stem: str, fit, data_curve, curve_markdown) -> int:
+    """The body of a fit command with a learning curve: refuse the curve's files in ``--out``
+    unless ``--force``, fit (``fit(use_cache, progress)``, cached), print its spec, and with
+    ``--curve`` write ``stem``.json and .md."""
+    import json
+
+    from .outputs import write_file
+
+    if a.curve:
+        check_output_dir("--out", a.out)
+        for f in (f"{stem}.json", f"{stem}.md"):
+            if (Path(a.out) / f).exists() and not a.force:
+                raise ValueError(f"--out {a.out} already holds {f} (--force replaces it)")
+    r = fit(not a.no_cache, not a.quiet)
+    print(f"{r.best} (train: success {r.best_success_rate:.4f}, mean heat {1e3 * r.best_mean_heat:.4f}e-3)")
+    if a.curve:
+        c = data_curve(a.task, r, use_cache=not a.no_cache, progress=not a.quiet)
+        Path(a.out).mkdir(parents=True, exist_ok=True)
+        write_file(Path(a.out) / f"{stem}.json", json.dumps(c, indent=1) + "\n")
+        write_file(Path(a.out) / f"{stem}.md", curve_markdown(c))
+        print(curve_markdown(c))
+    return 0
+
+
+def _curve_args(p, cmd) -> None:
+    """The options of ``_fit_and_curve``'s commands."""
+    p.add_argument("--curve", action="store_true", help="also the learning curve over the train entries (into --out)")
+    p.add_argument("--out", default=config.OUT_ROOT, help="directory of the curve's JSON and markdown")
+    p.add_argument("--force", action="store_true", help="replace the curve files --out holds")
+    p.add_argument("--no-cache", action="store_true", help="fit again instead of reading the cache")
+    p.add_argument("--quiet", action="store_true", help="no progress records")
+    p.set_defaults(func=cmd)
+
+
+def register_land(sub) -> None:
+    """``slider-chain fit-land``: ``lander_fit.fit_lander`` (and its data curve)."""
+
+    def cmd(a) -> int:
+        from .lander_fit import curve_markdown, data_curve, fit_lander
+
+        stem = f"land_curve_{a.task}" if a.dagger_rounds == 0 else f"land_dagger{a.dagger_rounds}_curve_{a.task}"
+        return _fit_and_curve(a, stem, lambda c, p: fit_lander(a.task, use_cache=c, progress=p,
+                                                               dagger_rounds=a.dagger_rounds),
+                              data_curve, curve_markdown)
+
+    p = sub.add_parser("fit-land", help="fit the learned lander of a v1 position task (cached), and its data curve")
+    p.add_argument("--task", choices=[t for t in _varying_tasks() if task_spec(t).kwargs.get("start") == "settled"
+                                      and task_spec(t).env_task == "position"], required=True)
+    p.add_argument("--dagger-rounds", type=int, choices=(0, 1, 2, 3), default=0,
+                   help="DAgger rounds of the next reader on the lander's own states (default none: the committed "
+                        "lander's; its curve files then carry _dagger<n>)")
+    _curve_args(p, cmd)
+
+
 def register_adapt(sub) -> None:
     """``slider-chain fit-adapt``: ``adapt_fit.fit_adaptive`` (and its data curve)."""
 
     def cmd(a) -> int:
-        import json
-
         from .adapt_fit import curve_markdown, data_curve, fit_adaptive
-        from .outputs import write_file
 
         stem = f"adapt_curve_{a.task}" if a.base == "trees" else f"adapt_{a.base}_curve_{a.task}"
-        if a.curve:
-            check_output_dir("--out", a.out)
-            for f in (f"{stem}.json", f"{stem}.md"):
-                if (Path(a.out) / f).exists() and not a.force:
-                    raise ValueError(f"--out {a.out} already holds {f} (--force replaces it)")
-        r = fit_adaptive(a.task, use_cache=not a.no_cache, progress=not a.quiet, base=a.base)
-        print(f"{r.best} (train: success {r.best_success_rate:.4f}, mean heat {1e3 * r.best_mean_heat:.4f}e-3)")
-        if a.curve:
-            c = data_curve(a.task, r, use_cache=not a.no_cache, progress=not a.quiet)
-            Path(a.out).mkdir(parents=True, exist_ok=True)
-            write_file(Path(a.out) / f"{stem}.json", json.dumps(c, indent=1) + "\n")
-            write_file(Path(a.out) / f"{stem}.md", curve_markdown(c))
-            print(curve_markdown(c))
-        return 0
+        return _fit_and_curve(a, stem, lambda c, p: fit_adaptive(a.task, use_cache=c, progress=p, base=a.base),
+                              data_curve, curve_markdown)
 
     p = sub.add_parser("fit-adapt", help="fit the adaptive (RMA) agent of a v1 unjam task (cached), and its data curve")
     p.add_argument("--task", choices=[t for t in _varying_tasks() if task_spec(t).kwargs.get("start") == "settled"
@@ -340,12 +379,7 @@ def register_adapt(sub) -> None:
     p.add_argument("--base", choices=("trees", "linear"), default="trees",
                    help="the context estimators' and the base's regressor: trees (spec adapt) or a ridge "
                         "regression plus trees on its residual (spec adapt-linear)")
-    p.add_argument("--curve", action="store_true", help="also the learning curve over the train entries (into --out)")
-    p.add_argument("--out", default=config.OUT_ROOT, help="directory of the curve's JSON and markdown")
-    p.add_argument("--force", action="store_true", help="replace the curve files --out holds")
-    p.add_argument("--no-cache", action="store_true", help="fit again instead of reading the cache")
-    p.add_argument("--quiet", action="store_true", help="no progress records")
-    p.set_defaults(func=cmd)
+    _curve_args(p, cmd)
 
 
 def register_imitate(sub) -> None:
@@ -415,7 +449,7 @@ def register_score(sub) -> None:
 
 
 REGISTRARS = (register_train, register_evaluate, register_score, register_grid, register_tune, register_leak, register_model,
-              register_adapt, register_imitate, register_demo)
+              register_adapt, register_land, register_imitate, register_demo)
 
 
 def main(argv=None) -> int:

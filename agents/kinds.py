@@ -109,15 +109,22 @@ def _rule(name: str, label: str, cls_name: str):
     return make, resolve
 
 
-def _unjam_settled(name: str) -> Callable:
+def _settled_task(name: str, env_task: str, learns: str) -> Callable:
+    """Where ``_settled(name)`` applies and the env task is ``env_task`` (``learns``: what the kind
+    learns, for the message)."""
     inner = _settled(name)
+    other = "position" if env_task == "unjam" else "unjam"
 
     def applies(task: str):
         why = inner(task)
-        if why is None and task_spec(task).env_task != "unjam":
-            return f"{name} learns the unjamming swing: {task} is a position task"
+        if why is None and task_spec(task).env_task != env_task:
+            return f"{name} learns {learns}: {task} is a{'n' if other == 'unjam' else ''} {other} task"
         return why
     return applies
+
+
+def _unjam_settled(name: str) -> Callable:
+    return _settled_task(name, "unjam", "the unjamming swing")
 
 
 def _make_learned(module: str, cls_name: str):
@@ -172,6 +179,16 @@ def _resolve_adaptive(base: str, name: str, probe: str, module: str):
 _resolve_adapt = _resolve_adaptive("trees", "adaptive, RMA", "a learned probe", "the adaptation module")
 _resolve_adapt_linear = _resolve_adaptive("linear", "adaptive, RMA, linear + trees", "a probe",
                                           "a ridge-plus-trees adaptation module")
+
+
+def _resolve_land(task, nums, kw):
+    from .lander_fit import fit_lander
+
+    res = fit_lander(task, **{k: v for k, v in kw.items() if k != "workers"})
+    b, r = res.best, res.extra["readers"]
+    return Resolved([b], f"learned lander (a probe of 2A = {1e3 * b['probe']:g}e-3, swings read by two window readers: "
+                         f"out-of-fold R² {r['first']['r2']:.2f} / {r['next']['r2']:.2f}, margins "
+                         f"{b['margin_first']:+.2f} / {b['margin_next']:+.2f})", {}, {"search": res.to_dict()})
 
 
 def _make_per_state(spec, env, task):
@@ -268,6 +285,10 @@ register(Kind("adapt", "RMA: a probe chosen by the fit, the context estimated fr
 register(Kind("adapt-linear", "adapt with a ridge regression plus trees on its residual as the context estimators and "
               "the base (they extrapolate beyond the training box)", _make_learned("adaptive", "AdaptivePolicy"),
               _resolve_adapt_linear, row="learned", reads="full view", applies=_unjam_settled("adapt-linear")))
+register(Kind("land", "a probe, then swings read by two learned regressors of the landing window (the first "
+              "swing's from the probe's response, each later one's from the view the last left)",
+              _make_learned("lander", "LanderPolicy"), _resolve_land, row="learned", reads="full view",
+              applies=_settled_task("land", "position", "landing windows")))
 register(Kind("per-state", "each state's own best fixed amplitude (a bound: it has seen every outcome)",
               _make_per_state, _resolve_per_state, row="bound", reads="the future"))
 register(Kind("planner", "plans of one or two swings searched on a copy of the env (a ceiling)", _make_planner,

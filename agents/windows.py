@@ -5,13 +5,13 @@ chain's landing window is after a probe, and how much of it a regressor of the v
 
 For each of the first ``n`` train entries of SliderChainRandomPosition-v1, after the probe (the
 adaptive agent's, ``adaptive``): L, the smallest swing 2A after which x >= D - delta, and U, the
-smallest after which x > D + delta (bisection on log 2A in [0.5, 3] x 2A*, ``BISECT`` halvings;
-the one-swing landing window is [L, U) where U > L). A regressor f of the window's log centre in
-units of N / l0 from the adaptive agent's features (out of fold, ``fits.gbm``) lands a chain in
-one swing when |c - f| < log(U / L) / 2. The share of chains it lands so, against the width of
-the windows and the regressor's error, is the measured reason why no one-swing reader reaches
-the position goal; a chain it misses needs a second swing (the chain back from -A: heat of at
-least A again).
+smallest after which x > D + delta (bisection on log 2A in ``SPAN`` x 2A*, ``lander_fit.BISECT``
+halvings: ``lander_fit._window``; the one-swing landing window is [L, U) where U > L). A
+regressor f of the window's log centre in units of N / l0 from the adaptive agent's features
+(out of fold, ``fits.gbm``) lands a chain in one swing when |c - f| < log(U / L) / 2. The share
+of chains it lands so, against the width of the windows and the regressor's error, is the
+measured reason why no one-swing reader reaches the position goal; a chain it misses needs a
+second swing (the chain back from -A: heat of at least A again).
 """
 
 from __future__ import annotations
@@ -22,26 +22,16 @@ from pathlib import Path
 
 import numpy as np
 
-from .adapt_fit import ROWS, _vector_env
 from .adaptive import features
 from .fits import gbm
+from .lander_fit import ROWS, _play, _vector_env, _window
 from .outputs import write_file
 from .policy import ObservationDecoder
 
 TASK = "random_position_v1"
-BISECT = 16
-
-
-def _play(env, entries, probe: float, swing) -> tuple:
-    K = len(entries)
-    obs, info = env.reset_rows(np.arange(K), None, [{"bank": b, "index": i} for b, i in entries])
-    o0 = obs.copy()
-    obs, _, t, tr, _ = env.step(np.full((K, 1), env.action_for_two_amp(probe)[0]))
-    o1 = obs.copy()
-    a = np.array([env.action_for_two_amp(float(s)) for s in swing]).reshape(K, 1)
-    a[t | tr] = -1.0
-    _, _, _, _, info2 = env.step(a)
-    return o0, o1, info2["displacement"].copy(), info["context"]["two_amp_critical"].copy()
+#: The bisection's range, in multiples of 2A* (the lander's fit, ``lander_fit``, bisects the same
+#: windows in a wider range, for the next swings).
+SPAN = (0.5, 3.0)
 
 
 def windows(probe: float = 1e-5, n: int = 2048) -> dict:
@@ -55,17 +45,11 @@ def windows(probe: float = 1e-5, n: int = 2048) -> dict:
     for s in range(0, n, ROWS):
         ent = [("train", i) for i in range(s, min(n, s + ROWS))]
         env = _vector_env(TASK, len(ent))
-        o0, o1, _, tac = _play(env, ent, probe, np.full(len(ent), probe))
-        edges = []
-        for hit in (lambda x: x >= D - delta, lambda x: x > D + delta):
-            lo, hi = np.log(0.5 * tac), np.log(3.0 * tac)
-            for _ in range(BISECT):
-                mid = 0.5 * (lo + hi)
-                ok = hit(_play(env, ent, probe, np.exp(mid))[2])
-                hi, lo = np.where(ok, mid, hi), np.where(ok, lo, mid)
-            edges.append(hi)
+        pr = [np.full(len(ent), probe)]
+        views, _, _, tac = _play(env, ent, pr)
+        lo, hi = _window(env, ent, pr, tac, D, delta, SPAN)
         env.close()
-        O0.append(o0), O1.append(o1), L.append(edges[0]), U.append(edges[1])
+        O0.append(views[0]), O1.append(views[1]), L.append(lo), U.append(hi)
     O0, O1, L, U = map(np.concatenate, (O0, O1, L, U))
     X, log_scale = features(dec, O0, O1, probe)
     w = U - L
@@ -73,7 +57,7 @@ def windows(probe: float = 1e-5, n: int = 2048) -> dict:
     c = 0.5 * (L + U) - log_scale
     oof = cross_val_predict(gbm(), X[has], c[has], cv=KFold(5, shuffle=True, random_state=0))
     r = c[has] - oof
-    return {"task": TASK, "probe": probe, "n": int(len(L)), "window_share": float(has.mean()),
+    return {"task": TASK, "probe": probe, "n": len(L), "window_share": float(has.mean()),
             "width_quantiles": {str(q): float(v) for q, v in zip((0.1, 0.25, 0.5, 0.75, 0.9),
                                                                  np.quantile(w[has], [0.1, 0.25, 0.5, 0.75, 0.9]))},
             "centre_r2": float(1 - r.var() / c[has].var()), "residual_std": float(r.std()),

@@ -47,9 +47,9 @@ INDEPENDENT = [
     # the rollouts, the searches, the fits or the commands
     *[(f"slider_chain_agents.{m}", tuple(f"slider_chain_agents.{x}" for x in (
         "train", "callbacks", "sb3_policy", "rollouts", "searches", "fits", "evaluate", "grid", "tune", "imitate",
-        "leak", "cli", "demo", "kinds", "model_based", "reader", "publish", "baselines", "adapt_fit")))
+        "leak", "cli", "demo", "kinds", "model_based", "reader", "publish", "baselines", "adapt_fit", "lander_fit")))
       for m in ("policy", "rules", "learned", "planner", "sysid", "probe_policies", "probe_first", "registry",
-                "adaptive", "trees")],
+                "adaptive", "trees", "lander")],
     # the benchmark protocol needs the envs only: importable with the base install
     ("slider_env.benchmark", ("slider_env.sb3", "slider_env.sweep", "slider_env.analysis", "slider_env.reproduce",
                               "slider_env.simulate")),

@@ -211,15 +211,16 @@ def test_committed_statistics_follow_from_the_committed_outcomes(task):
         assert table == res["table_markdown"] == (RESULTS / f"{task}_table.md").read_text().rstrip("\n")
 
 
-#: The adaptive agents' committed modules, by spec.
-ADAPTIVE_MODELS = {"adapt": "random_unjam_v1_adapt", "adapt-linear": "random_unjam_v1_adapt_linear"}
+#: The committed modules of the fitted array agents (adaptive, lander), by spec.
+ADAPTIVE_MODELS = {"adapt": "random_unjam_v1_adapt", "adapt-linear": "random_unjam_v1_adapt_linear",
+                   "land": "random_position_v1_land"}
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("task", ["random_unjam_v1", "random_position_v1"])
 def test_whole_v1_rows_replay_through_score(task):
     """Every committed episode (every set, seed and replica) of the v1 rows whose policy is a
-    rule of the observation, a committed SB3 model or a committed adaptive module, replayed through the benchmark's
+    rule of the observation, a committed SB3 model or a committed module of arrays, replayed through the benchmark's
     ``score`` (one chain at a time, as the tables): the rules bit for bit, the networks with the
     committed half-cycles and outcomes and heat to 1e-6 (their float32 kernels' last bits are
     the CPU's)."""
