@@ -104,13 +104,11 @@ class AdaptationModule:
     @classmethod
     def load(cls, path) -> "AdaptationModule":
         """The module of a file written by ``save`` (arrays only: ``trees.load_ensembles``); its
-        context estimators and base are ``LinearTrees`` when the file holds their affine parts."""
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                linear = ("base", *CONTEXT) if "base/coef" in z.files else ()
-        except (OSError, ValueError, EOFError) as err:
-            raise ValueError(f"{path}: not a tree ensemble file ({err})") from None
-        e = load_ensembles(path, ("base", "spread", *CONTEXT), linear)
+        context estimators and base are ``LinearTrees`` when the file holds their affine parts (all
+        of them or none)."""
+        e = load_ensembles(path, ("base", "spread", *CONTEXT), maybe_linear=("base", *CONTEXT))
+        if len({type(e[n]) for n in ("base", *CONTEXT)}) != 1:
+            raise ValueError(f"{path}: the base and the context estimators must be all LinearTrees or all trees")
         try:
             return cls([e[c] for c in CONTEXT], e["base"], e["spread"], e[CONTEXT[0]].n_features)
         except ValueError as err:

@@ -135,18 +135,19 @@ def save_ensembles(path, ensembles: dict) -> None:
     os.replace(tmp, path)
 
 
-def load_ensembles(path, names, linear=()) -> dict:
+def load_ensembles(path, names, linear=(), maybe_linear=()) -> dict:
     """The ensembles ``names`` of a file written by ``save_ensembles`` (no pickle: ``ValueError``
     naming the file when it is not such a file, holds other arrays or a malformed ensemble); the
-    names in ``linear`` are ``LinearTrees`` (their ``LINEAR_FIELDS`` too), the others ``TreeEnsemble``."""
+    names in ``linear`` are ``LinearTrees`` (their ``LINEAR_FIELDS`` too), and so are those of
+    ``maybe_linear`` whose "<name>/coef" the file holds; the others ``TreeEnsemble``."""
     try:
         with np.load(path, allow_pickle=False) as z:
             arrays = {k: z[k] for k in z.files}
     except (OSError, ValueError, EOFError) as e:
         raise ValueError(f"{path}: not a tree ensemble file ({e})") from None
-    linear = set(linear)
-    if not linear <= set(names):
-        raise ValueError(f"the linear ensembles {sorted(linear)} must be among {sorted(names)}")
+    if not set(linear) | set(maybe_linear) <= set(names):
+        raise ValueError(f"the linear ensembles {sorted(set(linear) | set(maybe_linear))} must be among {sorted(names)}")
+    linear = set(linear) | {n for n in maybe_linear if f"{n}/coef" in arrays}
     want = {f"{n}/{k}" for n in names for k in (FIELDS | LINEAR_FIELDS if n in linear else FIELDS)}
     if set(arrays) != want:
         raise ValueError(f"{path}: a file of the ensembles {sorted(names)} holds exactly their arrays, got "

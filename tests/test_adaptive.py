@@ -251,3 +251,33 @@ def test_the_committed_row_replays_from_the_committed_module(spec_name, model_di
     assert all(isinstance(m, kind) for m in (module.base, *module.estimators))
     spec["path"] = str(path)
     assert_replays(TASK, row, spec, 4)
+
+
+def test_a_module_file_mixing_linear_and_tree_parts_is_refused(tmp_path):
+    """The base and the context estimators of a module file are all ``LinearTrees`` or all trees:
+    a file with a linear base beside tree estimators (each part valid) is refused in one line."""
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "agents" / "models" / "random_unjam_v1_adapt_linear" / "module.npz"
+    m = AdaptationModule.load(path)
+    save_ensembles(tmp_path / "mixed.npz", {"base": m.base, "spread": m.spread_model,
+                                            **{c: e.trees for c, e in zip(CONTEXT, m.estimators)}})
+    with pytest.raises(ValueError, match="mixed.npz: the base and the context estimators must be all"):
+        AdaptationModule.load(tmp_path / "mixed.npz")
+    save_ensembles(tmp_path / "trees.npz", {"base": m.base.trees, "spread": m.spread_model,
+                                            **{c: e.trees for c, e in zip(CONTEXT, m.estimators)}})
+    assert isinstance(AdaptationModule.load(tmp_path / "trees.npz").base, TreeEnsemble)
+
+
+def test_the_fit_command_offers_exactly_the_fit_s_bases():
+    """``fit-adapt --base`` spells its choices without importing scikit-learn: they are ``BASES``'s keys."""
+    import argparse
+
+    from slider_chain_agents.adapt_fit import BASES
+    from slider_chain_agents.cli import register_adapt
+
+    sub = argparse.ArgumentParser().add_subparsers()
+    register_adapt(sub)
+    p = sub.choices["fit-adapt"]
+    base = next(a for a in p._actions if a.dest == "base")
+    assert sorted(base.choices) == sorted(BASES)
