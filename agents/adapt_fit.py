@@ -32,7 +32,6 @@ On the train bank only (the eval and extrap banks are never read):
 from __future__ import annotations
 
 import json
-import os
 import time
 from pathlib import Path
 
@@ -44,7 +43,7 @@ from slider_env.envs.context import INFO_KEYS
 from . import components, task_spec
 from .adaptive import CONTEXT, MIN_SPREAD, AdaptationModule, AdaptivePolicy, features
 from .fits import gbm, ridge_gbm
-from .outputs import write_file
+from .outputs import commit_main, commit_module, write_file
 from .policy import ObservationDecoder, file_digest
 from .rollouts import banks_of, cache_dir, cache_key
 from .searches import Search, select_best
@@ -379,23 +378,8 @@ def curve_markdown(curve: dict) -> str:
 
 def commit(task: str, out, force: bool = False, base: str = "trees") -> Path:
     """Copy the fitted module (``fit_adaptive``, cached) to ``out/module.npz`` with
-    ``out/run.json`` (its spec, the fit's record, versions); refuses to replace them unless
-    ``force``."""
-    import platform
-    import shutil
-
-    import sklearn
-
-    out = Path(out)
-    for f in ("module.npz", "run.json"):
-        if (out / f).exists() and not force:
-            raise ValueError(f"{out / f} exists (--force replaces it)")
-    r = fit_adaptive(task, base=base)
-    out.mkdir(parents=True, exist_ok=True)
-    tmp = out / f"module.npz.{os.getpid()}.tmp"
-    shutil.copyfile(r.best["path"], tmp)
-    os.replace(tmp, out / "module.npz")
-    spec = {**r.best, "path": str(out / "module.npz")}
+    ``out/run.json`` (its spec, the fit's record, versions: ``outputs.commit_module``); refuses to
+    replace them unless ``force``."""
     gb = "sklearn HistGradientBoostingRegressor(max_iter=300, learning_rate=0.05, random_state=0)"
     reg = (f"{gb}, saved as arrays (trees.TreeEnsemble)" if base == "trees" else
            f"context estimators and base: a ridge regression (StandardScaler, RidgeCV over fits.RIDGE_ALPHAS) plus "
@@ -403,29 +387,15 @@ def commit(task: str, out, force: bool = False, base: str = "trees") -> Path:
     run = {"agent": "adaptive, RMA (agents/adaptive.py, agents/adapt_fit.py)", "task": task,
            "env_id": task_spec(task).env_id,
            "command": f"slider-chain fit-adapt --task {task}" + ("" if base == "trees" else f" --base {base}"),
-           "spec": spec, "regressor": reg,
-           "seed": "none: the fit has no random part (KFold(5, shuffle, random_state=0) for the out-of-fold stages)",
-           "search": r.to_dict(), "versions": {"sklearn": sklearn.__version__, "numpy": np.__version__,
-                                               "python": platform.python_version()}}
-    write_file(out / "run.json", json.dumps(run, indent=1) + "\n")
-    return out
+           "spec": None, "regressor": reg,
+           "seed": "none: the fit has no random part (KFold(5, shuffle, random_state=0) for the out-of-fold stages)"}
+    return commit_module(out, lambda: fit_adaptive(task, base=base), run, force)
 
 
 def main(argv=None) -> int:
-    import argparse
-
-    p = argparse.ArgumentParser(prog="python -m slider_chain_agents.adapt_fit",
-                                description="copy the fitted adaptive module of a task into a model directory")
-    p.add_argument("--task", default="random_unjam_v1")
-    p.add_argument("--commit", required=True, metavar="DIR", help="the model directory")
-    p.add_argument("--force", action="store_true", help="replace the files DIR holds")
-    p.add_argument("--base", choices=sorted(BASES), default="trees", help="the fit's base (fit-adapt --base)")
-    a = p.parse_args(argv)
-    try:
-        print(f"wrote {commit(a.task, a.commit, a.force, a.base)}/module.npz, run.json")
-    except ValueError as e:
-        raise SystemExit(f"error: {e}") from None
-    return 0
+    return commit_main(argv, "python -m slider_chain_agents.adapt_fit", "adaptive module", "random_unjam_v1", commit,
+                       (("--base", {"choices": sorted(BASES), "default": "trees",
+                                    "help": "the fit's base (fit-adapt --base)"}),))
 
 
 if __name__ == "__main__":

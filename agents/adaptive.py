@@ -35,7 +35,13 @@ import math
 
 import numpy as np
 
-from .policy import BaselinePolicy, ObservationDecoder, file_digest, positive
+from .policy import (
+    BaselinePolicy,
+    ObservationDecoder,
+    checked_module,
+    log_margin,
+    positive,
+)
 from .probe_policies import check_probe, probe_rows
 from .trees import TreeEnsemble, load_ensembles, save_ensembles
 
@@ -130,17 +136,10 @@ class AdaptivePolicy(BaselinePolicy):
         if decoder.layout["tensions"] is None or not decoder.space.varies:
             raise ValueError("the adaptive agent reads the tensions of a varying context (full view)")
         if module is None:
-            if not isinstance(path, str):
-                raise ValueError("give the adaptation module or the path of its file")
-            if digest is not None and file_digest(path) != digest:
-                raise ValueError(f"the adaptation module {path!r} is not the one its spec names (digest)")
-            module = AdaptationModule.load(path)
+            module = checked_module("adaptation module", path, digest, AdaptationModule.load)
         self.module, self.decoder = module, decoder
         self.probe = check_probe(probe, self.two_amp_max)
-        if isinstance(margin, bool) or not isinstance(margin, (int, float)) or not (math.isfinite(margin)
-                                                                                 and -1.0 <= margin <= 1.0):
-            raise ValueError(f"margin must be a log margin in [-1, 1], got {margin!r}")
-        self.margin = float(margin)
+        self.margin = log_margin("margin", margin)
         self.growth = positive("growth", growth)
         if isinstance(spread, bool) or not isinstance(spread, (int, float)) or not (math.isfinite(spread)
                                                                                  and 0.0 <= spread <= 10.0):

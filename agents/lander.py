@@ -32,7 +32,13 @@ import math
 import numpy as np
 
 from .adaptive import features, slider_forces
-from .policy import BaselinePolicy, ObservationDecoder, file_digest, row_state
+from .policy import (
+    BaselinePolicy,
+    ObservationDecoder,
+    checked_module,
+    log_margin,
+    row_state,
+)
 from .probe_policies import check_probe
 from .trees import load_ensembles, save_ensembles
 
@@ -84,12 +90,6 @@ class LanderModule:
             raise ValueError(f"{path}: {err}") from None
 
 
-def _log_margin(name: str, v) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and -1.0 <= v <= 1.0):
-        raise ValueError(f"{name} must be a log margin in [-1, 1], got {v!r}")
-    return float(v)
-
-
 class LanderPolicy(BaselinePolicy):
     """The learned lander (module docstring). ``module``: a ``LanderModule``, or ``path`` its file
     (checked against ``digest`` when given); ``probe``, ``margin_first``, ``margin_next`` as chosen
@@ -105,15 +105,11 @@ class LanderPolicy(BaselinePolicy):
         if decoder.layout["tensions"] is None or not decoder.space.varies:
             raise ValueError("the lander reads the tensions of a varying context (full view)")
         if module is None:
-            if not isinstance(path, str):
-                raise ValueError("give the lander module or the path of its file")
-            if digest is not None and file_digest(path) != digest:
-                raise ValueError(f"the lander module {path!r} is not the one its spec names (digest)")
-            module = LanderModule.load(path, decoder.n)
+            module = checked_module("lander module", path, digest, lambda p: LanderModule.load(p, decoder.n))
         self.module, self.decoder = module, decoder
         self.probe = check_probe(probe, self.two_amp_max)
-        self.margin_first = _log_margin("margin_first", margin_first)
-        self.margin_next = _log_margin("margin_next", margin_next)
+        self.margin_first = log_margin("margin_first", margin_first)
+        self.margin_next = log_margin("margin_next", margin_next)
         if isinstance(heat_cap, bool) or not isinstance(heat_cap, (int, float)) or not (
                 math.isfinite(heat_cap) and 0.0 < heat_cap <= 1.0):
             raise ValueError(f"heat_cap must satisfy 0 < heat_cap <= 1, got {heat_cap!r}")

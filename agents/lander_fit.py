@@ -39,7 +39,6 @@ from __future__ import annotations
 
 import io
 import json
-import os
 import time
 from pathlib import Path
 
@@ -52,7 +51,7 @@ from .adapt_fit import _vector_env as vector_env
 from .adaptive import features
 from .fits import ridge_gbm
 from .lander import NEXT_ENTRIES, LanderModule, LanderPolicy, next_features
-from .outputs import write_file
+from .outputs import commit_main, commit_module, write_file
 from .policy import ObservationDecoder, file_digest
 from .rollouts import banks_of, cache_dir, cache_key
 from .searches import Search, select_best
@@ -478,48 +477,19 @@ def curve_markdown(curve: dict) -> str:
 
 def commit(task: str, out, force: bool = False) -> Path:
     """Copy the fitted module (``fit_lander``, cached) to ``out/module.npz`` with ``out/run.json``
-    (its spec, the fit's record, versions); refuses to replace them unless ``force``."""
-    import platform
-    import shutil
-
-    import sklearn
-
-    out = Path(out)
-    for f in ("module.npz", "run.json"):
-        if (out / f).exists() and not force:
-            raise ValueError(f"{out / f} exists (--force replaces it)")
-    r = fit_lander(task)
-    out.mkdir(parents=True, exist_ok=True)
-    tmp = out / f"module.npz.{os.getpid()}.tmp"
-    shutil.copyfile(r.best["path"], tmp)
-    os.replace(tmp, out / "module.npz")
-    spec = {**r.best, "path": str(out / "module.npz")}
+    (its spec, the fit's record, versions: ``outputs.commit_module``); refuses to replace them
+    unless ``force``."""
     gb = "sklearn HistGradientBoostingRegressor(max_iter=300, learning_rate=0.05, random_state=0)"
     run = {"agent": "learned lander (agents/lander.py, agents/lander_fit.py)", "task": task,
-           "env_id": task_spec(task).env_id, "command": f"slider-chain fit-land --task {task}", "spec": spec,
+           "env_id": task_spec(task).env_id, "command": f"slider-chain fit-land --task {task}", "spec": None,
            "regressor": f"both readers: a ridge regression (StandardScaler, RidgeCV over fits.RIDGE_ALPHAS) plus {gb} "
                         "on its residual, saved as arrays (trees.LinearTrees)",
-           "seed": "none: the fit has no random part (KFold(5, shuffle, random_state=0) for the out-of-fold R^2)",
-           "search": r.to_dict(), "versions": {"sklearn": sklearn.__version__, "numpy": np.__version__,
-                                               "python": platform.python_version()}}
-    write_file(out / "run.json", json.dumps(run, indent=1) + "\n")
-    return out
+           "seed": "none: the fit has no random part (KFold(5, shuffle, random_state=0) for the out-of-fold R^2)"}
+    return commit_module(out, lambda: fit_lander(task), run, force)
 
 
 def main(argv=None) -> int:
-    import argparse
-
-    p = argparse.ArgumentParser(prog="python -m slider_chain_agents.lander_fit",
-                                description="copy the fitted lander module of a task into a model directory")
-    p.add_argument("--task", default="random_position_v1")
-    p.add_argument("--commit", required=True, metavar="DIR", help="the model directory")
-    p.add_argument("--force", action="store_true", help="replace the files DIR holds")
-    a = p.parse_args(argv)
-    try:
-        print(f"wrote {commit(a.task, a.commit, a.force)}/module.npz, run.json")
-    except ValueError as e:
-        raise SystemExit(f"error: {e}") from None
-    return 0
+    return commit_main(argv, "python -m slider_chain_agents.lander_fit", "lander module", "random_position_v1", commit)
 
 
 if __name__ == "__main__":

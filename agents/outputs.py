@@ -16,6 +16,9 @@ another command's output unless ``--force`` says so, and never a truncated file.
   naming the file. ``save_model``: an SB3 model's zip written the same way.
 * ``refusal(flag, path, what)``: the one-line message of a directory that holds another
   command's output ("use another FLAG, or --force to replace it").
+* ``commit_module(out, fit, run, force)`` and ``commit_main``: a fitted module of arrays copied
+  into a model directory (``module.npz`` and ``run.json``), refused over existing files unless
+  ``force`` (the adaptive agent's and the lander's ``--commit``).
 """
 
 from __future__ import annotations
@@ -178,3 +181,50 @@ def save_model(model, path) -> None:
 
 
 __all__ = ["LOCK_NAME", "DirectoryLock", "FileLock", "refusal", "save_model", "write_file"]
+
+
+def commit_module(out, fit, run: dict, force: bool = False) -> Path:
+    """Copy the module file of ``fit()`` (a ``searches.Search`` whose ``best`` names its "path") to
+    ``out/module.npz`` and write ``out/run.json`` (``run`` with its "spec" set to the fit's, pointing
+    at the copy, in the place ``run`` gives it, then the fit's record and the versions); refuses to replace either unless ``force`` (checked before the
+    fit runs)."""
+    import json
+    import platform
+    import shutil
+
+    import numpy as np
+    import sklearn
+
+    out = Path(out)
+    for f in ("module.npz", "run.json"):
+        if (out / f).exists() and not force:
+            raise ValueError(f"{out / f} exists (--force replaces it)")
+    r = fit()
+    out.mkdir(parents=True, exist_ok=True)
+    tmp = out / f"module.npz.{os.getpid()}.tmp"
+    shutil.copyfile(r.best["path"], tmp)
+    os.replace(tmp, out / "module.npz")
+    run = {**run, "spec": {**r.best, "path": str(out / "module.npz")}, "search": r.to_dict(),
+           "versions": {"sklearn": sklearn.__version__, "numpy": np.__version__, "python": platform.python_version()}}
+    write_file(out / "run.json", json.dumps(run, indent=1) + "\n")
+    return out
+
+
+def commit_main(argv, prog: str, what: str, task: str, commit, extra=()) -> int:
+    """``python -m <prog> [--task T] --commit DIR [--force] [extra options]``: ``commit(task, dir,
+    force, *extra values)``; ``extra``: (flag, argparse kwargs) pairs, passed in that order."""
+    import argparse
+
+    p = argparse.ArgumentParser(prog=prog, description=f"copy the fitted {what} of a task into a model directory")
+    p.add_argument("--task", default=task)
+    p.add_argument("--commit", required=True, metavar="DIR", help="the model directory")
+    p.add_argument("--force", action="store_true", help="replace the files DIR holds")
+    for flag, kw in extra:
+        p.add_argument(flag, **kw)
+    a = p.parse_args(argv)
+    try:
+        more = [getattr(a, flag.lstrip("-").replace("-", "_")) for flag, _ in extra]
+        print(f"wrote {commit(a.task, a.commit, a.force, *more)}/module.npz, run.json")
+    except ValueError as e:
+        raise SystemExit(f"error: {e}") from None
+    return 0
