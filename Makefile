@@ -5,7 +5,7 @@ PIP    := $(PY) -m pip
 STAMP  := $(VENV)/.installed
 OUT    ?= demo_out
 
-.PHONY: setup demo test test-slow bench profile reproduce-full reproduce-report agents-train agents-evaluate agents-random-train agents-random-evaluate agents-v1-train agents-v1-imitate agents-v1-probe agents-v1-adapt agents-v1-adapt-linear agents-v1-land agents-v1-identify-rest agents-v1-evaluate clean-cache clean
+.PHONY: setup demo test test-slow bench profile reproduce-full reproduce-report agents-train agents-evaluate agents-random-train agents-random-evaluate agents-v1-train agents-v1-imitate agents-v1-probe agents-v1-adapt agents-v1-adapt-linear agents-v1-land agents-v1-identify-rest agents-v1-free-probe agents-v1-evaluate clean-cache clean
 
 setup: $(STAMP)
 
@@ -143,6 +143,41 @@ agents-v1-probe: setup
 	  cp $(PROBE_RUN)/model.zip $(PROBE_RUN)/vecnormalize.json $(PROBE_RUN)/run*.json \
 	     agents/models/random_$${t}_v1_sac_probe_s$$s/; \
 	  cp $(PROBE_RUN)/eval/*.npz agents/models/random_$${t}_v1_sac_probe_s$$s/eval/; done; done
+
+# SAC with the probe as an action (agents/models/random_*_v1_sac_{free_probe,released}_s*, 3 seeds
+# per task): the last two views as with a probe, nothing forced (train --pair-view), the task's v1
+# settings; unjam 6e4 steps, position 5e4. Released: the forced-probe runs (agents-v1-probe)
+# continued 3e4 steps with the probe released (--init-from, the first action on a log scale).
+# Unjam also one seed with the first action on a log scale (--log-start). Then their rows added to
+# the committed tables and the report of what each agent probed (probe_sizes_random_*_v1.md).
+SAC_RUN = runs/v1/random_$${t}_v1_sac_$${v}_s$$s
+SAC_MODEL = agents/models/random_$${t}_v1_sac_$${v}_s$$s
+COPY_RUN = mkdir -p $(SAC_MODEL)/eval && cp $(SAC_RUN)/model.zip $(SAC_RUN)/vecnormalize.json $(SAC_RUN)/run.json \
+  $(SAC_MODEL)/ && cp $(SAC_RUN)/eval/*.npz $(SAC_MODEL)/eval/
+SAC_V1 = NUMBA_NUM_THREADS=1 $(VENV)/bin/slider-chain train --algo sac --task random_$${t}_v1 --seed $$s --resume \
+  --checkpoint-freq 10000 --eval-freq 10000 --numba-threads 1 --no-progress-bar --out $(SAC_RUN)
+PROBE_SIZES = --policy "SAC full=agents/models/random_TASK_v1_sac_full_s*/model.zip" \
+  --policy "SAC probe (a forced 5e-4 probe)=agents/models/random_TASK_v1_sac_probe_s*/model.zip" \
+  --policy "SAC, the probe as an action=agents/models/random_TASK_v1_sac_free_probe_s*/model.zip" \
+  --policy "SAC, the probe released=agents/models/random_TASK_v1_sac_released_s*/model.zip"
+agents-v1-free-probe: setup
+	for t in unjam position; do for s in 1 2 3; do v=free_probe; \
+	  $(SAC_V1) --pair-view --timesteps $$(if [ $$t = unjam ]; then echo 60000; else echo 50000; fi) || exit 1; \
+	  $(COPY_RUN) || exit 1; v=released; \
+	  $(SAC_V1) --pair-view --log-start --init-from agents/models/random_$${t}_v1_sac_probe_s$$s/model.zip \
+	    --timesteps 30000 || exit 1; $(COPY_RUN) || exit 1; done; done
+	t=unjam; s=1; v=log_start; $(SAC_V1) --pair-view --log-start --timesteps 60000 && $(COPY_RUN)
+	for t in unjam position; do \
+	  NUMBA_NUM_THREADS=1 $(VENV)/bin/slider-chain evaluate --task random_$${t}_v1 --add --force --out agents/results \
+	    --rows-dir slider_env/benchmark/reference/SliderChainRandom$$(if [ $$t = position ]; then echo Position; fi)-v1 \
+	    --workers 2 --replicas 3 \
+	    --policy "SAC, the probe as an action=agents/models/random_$${t}_v1_sac_free_probe_s*/model.zip" \
+	    --policy "SAC, the probe released=agents/models/random_$${t}_v1_sac_released_s*/model.zip" || exit 1; done
+	$(PY) -m slider_chain_agents.probe_sizes --task random_unjam_v1 --out agents/results --force $(subst TASK,unjam,$(PROBE_SIZES)) \
+	  --policy "SAC, the probe as an action, log-scaled first action (1 seed)=agents/models/random_unjam_v1_sac_log_start_s1/model.zip" \
+	  --policy adapt-linear
+	$(PY) -m slider_chain_agents.probe_sizes --task random_position_v1 --out agents/results --force \
+	  $(subst TASK,position,$(PROBE_SIZES)) --policy land
 
 # The adaptive (RMA) agent of v1 unjam: its fit (cached) and learning curve over the train
 # entries, its row added to the committed table (the other rows kept as they are), its module

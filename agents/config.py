@@ -89,6 +89,18 @@ class Args:
     probe: float | None = None
     """2A of a probing half-cycle forced at the start of every episode, the observation then the
     last two views (agents/probe_first.py); None: the plain env"""
+    pair_view: bool = False
+    """the observation is the last two views, as with a probe, but no half-cycle is forced: the
+    agent's first swings are its own, so whether, when and how much to probe is its choice, paid
+    for only through the task's heat (the probe as an action; exclusive with probe)"""
+    init_from: str | None = None
+    """a saved model (model.zip with its run.json, checked as model_dir reads it) whose weights,
+    optimiser state and normalisation statistics start this run (same algo, task and observation
+    width; the replay buffer starts empty, the step count at 0): e.g. SAC trained with a forced
+    probe, continued with the probe released (pair_view)"""
+    log_start: bool = False
+    """with pair_view: the episode's first action read on a log scale, 2A from 1e-6 to 2A_max, so
+    that a swing far below every threshold is as reachable as a large one (agents/probe_first.py)"""
     out: str = f"{OUT_ROOT}/run"
     """run directory: model.zip, vecnormalize.json, run.json, config.json, tb/, checkpoints/, eval/, best/;
     locked while the run writes there (a second train of it is refused, naming this one's pid)"""
@@ -160,6 +172,12 @@ def run_record(args: Args, env_id: str, env_kwargs: dict, hyperparams: dict) -> 
            "seed": args.seed, "env_kwargs": env_kwargs, "hyperparams": hp}
     if args.probe is not None:
         rec["probe"] = args.probe
+    if args.pair_view:
+        rec["pair_view"] = True
+    if args.log_start:
+        rec["log_start"] = True
+    if args.init_from is not None:
+        rec["init_from"] = args.init_from
     return json.loads(json.dumps(rec, sort_keys=True, default=str))
 
 
@@ -180,7 +198,8 @@ def recorded(out: Path) -> dict | None:
                 not isinstance(d.get("hyperparams", {}), dict):
             return None
         return run_record(Args(algo=a.get("algo"), task=a.get("task"), observation=a.get("observation", "full"),
-                               seed=a.get("seed")), d.get("env_id"), d.get("env_kwargs", {}), d.get("hyperparams", {}))
+                               seed=a.get("seed"), probe=a.get("probe"), pair_view=a.get("pair_view") is True,
+                               log_start=a.get("log_start") is True), d.get("env_id"), d.get("env_kwargs", {}), d.get("hyperparams", {}))
     return None
 
 
@@ -254,6 +273,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--num-envs", type=int, default=None, help=_doc("num_envs"))
     p.add_argument("--seed", type=int, default=d.seed, help=_doc("seed"))
     p.add_argument("--probe", type=float, default=None, help=_doc("probe"))
+    p.add_argument("--pair-view", action="store_true", help=_doc("pair_view"))
+    p.add_argument("--log-start", action="store_true", help=_doc("log_start"))
+    p.add_argument("--init-from", default=None, metavar="MODEL_ZIP", help=_doc("init_from"))
     p.add_argument("--env-kwargs", type=json.loads, default={}, help='JSON, e.g. \'{"observation": "partial"}\'')
     p.add_argument("--hyperparams", default=None, help=_doc("hyperparams"))
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",

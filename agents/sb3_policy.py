@@ -49,14 +49,15 @@ def check_env_kwargs_of(task: str, env_kwargs: dict, where: str) -> None:
         raise ValueError(f"{where}: {' '.join(str(e).split())}") from None
 
 
-def probing(venv, probe: float | None):
-    """``venv`` in ``ProbeFirstVecEnv`` when a probe is given."""
-    if probe is None:
+def probing(venv, probe: float | None, pair_view: bool = False, log_start: bool = False):
+    """``venv`` in ``ProbeFirstVecEnv`` when a probe is given or ``pair_view`` (the last two
+    views, nothing forced; ``log_start``: the first action on a log scale)."""
+    if probe is None and not pair_view:
         return venv
     from .probe_first import ProbeFirstVecEnv
 
     base = venv.venv if isinstance(venv, VecMonitor) else venv
-    return ProbeFirstVecEnv(venv, probe, base.venv.two_amp_max)
+    return ProbeFirstVecEnv(venv, probe, base.venv.two_amp_max, log_start)
 
 
 class SB3Policy:
@@ -141,7 +142,8 @@ def load_sb3_policy(path: str, task: str | None = None, env_kwargs: dict | None 
     one-line ``ValueError`` names both otherwise), and so must the observation layout. A
     normalisation file beside the model that the manifest does not name is refused; a pickled one
     (an earlier version's) is read only with ``trust_pickle``. Returns an ``SB3Policy``, or a
-    ``probe_first.ProbeFirstPolicy`` for a run trained with a probe (its args.probe)."""
+    ``probe_first.ProbeFirstPolicy`` for a run trained with a probe (its args.probe) or on the
+    last two views (its args.pair_view)."""
     from stable_baselines3.common.vec_env import VecFrameStack
 
     p = Path(path)
@@ -172,7 +174,7 @@ def load_sb3_policy(path: str, task: str | None = None, env_kwargs: dict | None 
     model_bytes = read_named(p.parent, run, "model", str(mpath))
     norm_bytes = None if norm is None else read_named(p.parent, run, "vecnormalize", str(mpath), MAX_JSON_BYTES)
     check_env_kwargs_of(args["task"], own, f"{mpath}: env_kwargs")
-    probe = args.get("probe")
+    probe, pair_view, log_start = args.get("probe"), args.get("pair_view", False), args.get("log_start", False)
     venv = SB3VecEnv.from_id(task_spec(args["task"]).env_id, 1, **own)
     if probe is not None:
         from .probe_policies import check_probe
@@ -181,7 +183,7 @@ def load_sb3_policy(path: str, task: str | None = None, env_kwargs: dict | None 
             check_probe(probe, venv.venv.two_amp_max)
         except ValueError as e:
             raise ValueError(f"{mpath}: args.probe: {e}") from None
-    seen = probing(venv, probe)
+    seen = probing(venv, probe, pair_view, log_start)
     space = seen.observation_space if fs == 1 else VecFrameStack(seen, fs).observation_space
     model = load_model(model_bytes, args["algo"], space, venv.action_space, str(p))
     vn = None
@@ -189,10 +191,10 @@ def load_sb3_policy(path: str, task: str | None = None, env_kwargs: dict | None 
         vn = load_vecnormalize(p.with_name(norm["path"]), seen, training=False, trust_pickle=trust_pickle,
                                data=norm_bytes)
         vn.training = vn.norm_reward = False
-    if probe is not None:
+    if probe is not None or pair_view:
         from .probe_first import ProbeFirstPolicy
 
-        return ProbeFirstPolicy(model, vn, probe, venv.venv.two_amp_max, str(path))
+        return ProbeFirstPolicy(model, vn, probe, venv.venv.two_amp_max, str(path), log_start)
     if vn is None:
         venv.close()
     return SB3Policy(model, vn, str(path), fs)
@@ -214,4 +216,7 @@ def learning_curves(run_dirs) -> list[dict]:
                     "mean_heat": z["heat"].mean(axis=1).tolist(), "success_rate": z["success"].mean(axis=1).tolist()})
         if args.get("probe") is not None:
             out[-1]["probe"] = args["probe"]
+        for k in ("pair_view", "log_start"):
+            if args.get(k):
+                out[-1][k] = True
     return out

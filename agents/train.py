@@ -44,7 +44,12 @@ What ``train`` does:
 ``probe`` (2A): every episode of the training and eval envs starts with a forced probing
 half-cycle and the observation is the last two views (``probe_first.ProbeFirstVecEnv``); the
 run.json's ``args.probe`` makes ``load_sb3_policy`` return a ``probe_first.ProbeFirstPolicy``,
-which plays the same in the plain env.
+which plays the same in the plain env. ``pair_view``: the same observation without the forced
+half-cycle (the probe as an action: the agent's first swing is its own); ``log_start``: that
+first action read on a log scale. ``init_from``: a saved model (its manifest and digests checked,
+nothing unpickled) of the same algo, task, hyperparameters and env kwargs whose weights,
+optimisers and normalisation statistics start the run (an empty replay buffer, the step count
+at 0): SAC trained with a forced probe, continued with the probe released.
 
 Threads: torch uses ``torch_threads`` (default 1); ``numba_threads`` (default None: leave it)
 calls ``numba.set_num_threads`` for the vector env's parallel step.
@@ -119,6 +124,8 @@ from .model_dir import (
     load_vecnormalize,
     parse_json,
     read_bytes,
+    read_manifest,
+    read_named,
     save_vecnormalize,
     write_manifest,
 )
@@ -166,20 +173,22 @@ def check_overrides(algo: str, overrides: dict) -> None:
 # ---------------------------------------------------------------------------------- envs
 
 
-def make_train_monitor(task: str, num_envs: int, seed: int, env_kwargs: dict, probe: float | None = None):
+def make_train_monitor(task: str, num_envs: int, seed: int, env_kwargs: dict, probe: float | None = None,
+                       pair_view: bool = False, log_start: bool = False):
     venv = SB3VecEnv.from_id(task_spec(task).env_id, num_envs, bank="train", **env_kwargs)
     venv.seed(seed)
-    return probing(VecMonitor(venv), probe)
+    return probing(VecMonitor(venv), probe, pair_view, log_start)
 
 
 def make_eval_env(task: str, num_envs: int, env_kwargs: dict, normalize: dict, bank: str = "eval",
-                  start: int = 0, probe: float | None = None) -> VecNormalize:
+                  start: int = 0, probe: float | None = None, pair_view: bool = False,
+                  log_start: bool = False) -> VecNormalize:
     venv = SB3VecEnv.from_id(task_spec(task).env_id, num_envs, **env_kwargs)
     size = len(venv.venv.banks[bank])
     if not 0 <= start < size:
         raise ValueError(f"eval_start must be in 0..{size - 1}, got {start!r}")
     venv.start_order = BankOrder(bank, start, size, num_envs)
-    return VecNormalize(probing(VecMonitor(venv), probe), training=False, **{**normalize, "norm_reward": False})
+    return VecNormalize(probing(VecMonitor(venv), probe, pair_view, log_start), training=False, **{**normalize, "norm_reward": False})
 
 
 # ---------------------------------------------------------------------------------- callbacks
@@ -209,6 +218,15 @@ def _resolve(args: Args) -> dict:
     if args.probe is not None and args.algo == "ppo_lstm":
         raise ValueError("probe: the probing wrapper feeds the last two views to a feed-forward policy "
                          "(algo ppo or sac), not ppo_lstm")
+    if args.pair_view and (args.probe is not None or args.algo == "ppo_lstm"):
+        raise ValueError("pair_view: the last two views without a forced probe, for a feed-forward policy "
+                         f"(algo ppo or sac, probe None), got algo {args.algo!r}, probe {args.probe!r}")
+    init = None
+    if args.init_from is not None:
+        init = _init_source(args)
+    if args.log_start and not args.pair_view:
+        raise ValueError("log_start: a log-scaled first action is the pair view's episode-start phase: "
+                         "set pair_view too")
     hp_file = args.hyperparams or hyperparams_path(args.algo, args.task, args.observation)
     raw = load_hyperparams(hp_file, env_id)
     check_overrides(args.algo, args.overrides)
@@ -239,7 +257,35 @@ def _resolve(args: Args) -> dict:
         check_probe(args.probe, components(args.task, env_kwargs).action.two_amp_max)
     return {"args": args, "spec": spec, "hp_file": hp_file, "raw": raw, "run": run, "algo_kwargs": algo_kwargs,
             "num_envs": num_envs, "total": total, "env_kwargs": env_kwargs,
-            "record": run_record(args, env_id, env_kwargs, raw)}
+            "record": _checked_init(init, run_record(args, env_id, env_kwargs, raw)), "init": init}
+
+
+def _checked_init(init: dict | None, record: dict) -> dict:
+    """``record``, after checking that the ``init_from`` source was trained with its hyperparameters
+    and env kwargs (a loaded model keeps the archive's settings: a difference would be silent)."""
+    if init is not None:
+        src = init["run"].get("record", {})
+        for k in ("hyperparams", "env_kwargs"):
+            theirs = src.get(k) if isinstance(src.get(k), dict) else {}
+            diff = sorted(n for n in set(theirs) | set(record[k]) if theirs.get(n) != record[k].get(n))
+            if diff:
+                raise ValueError(f"init_from: {init['manifest']} records other {k} than this run's "
+                                 f"(differing: {', '.join(diff)}): train it with the same")
+    return record
+
+
+def _init_source(args: Args) -> dict:
+    """The manifest-checked source of ``init_from`` (``model_dir``: its manifest, then the digests
+    of its files when read): of ``args``'s algo and task; {"run", "manifest", "dir"}."""
+    p = Path(args.init_from)
+    if not p.is_file():
+        raise ValueError(f"init_from: no such model file {args.init_from!r}")
+    run, mpath = read_manifest(p)
+    a = run["args"]
+    if a["algo"] != args.algo or a["task"] != args.task or a.get("observation", "full") != args.observation:
+        raise ValueError(f"init_from: {p} is a {a['algo']} model of {a['task']!r} ({a.get('observation', 'full')} "
+                         f"view), not of this run's {args.algo} on {args.task!r} ({args.observation} view)")
+    return {"run": run, "manifest": mpath, "dir": p.parent}
 
 
 def planned_record(args: Args) -> dict:
@@ -277,8 +323,23 @@ def _train(args: Args) -> dict:
 
     # -- envs and model, built before anything is written
     Algo = ALGO_CLASSES[args.algo]
-    mon = make_train_monitor(args.task, num_envs, args.seed + done_steps, env_kwargs, args.probe)
-    if ckpt is None:
+    mon = make_train_monitor(args.task, num_envs, args.seed + done_steps, env_kwargs, args.probe, args.pair_view,
+                             args.log_start)
+    if ckpt is None and r["init"] is not None:
+        src = r["init"]
+        where = str(src["dir"] / "model.zip")
+        model_bytes = read_named(src["dir"], src["run"], "model", str(src["manifest"]))
+        norm = src["run"]["files"].get("vecnormalize")
+        env = VecNormalize(mon, gamma=gamma, **run["normalize"]) if norm is None else load_vecnormalize(
+            src["dir"] / norm["path"], mon, training=True,
+            data=read_named(src["dir"], src["run"], "vecnormalize", str(src["manifest"]), MAX_JSON_BYTES))
+        schedules = {k: algo_kwargs[k] for k in ("learning_rate", "clip_range", "clip_range_vf", "train_freq")
+                     if k in algo_kwargs}
+        model = load_model(model_bytes, args.algo, env.observation_space, env.action_space, where, env=env,
+                           device=args.device, schedules=schedules, tensorboard_log=str(out / "tb"),
+                           verbose=args.verbose)
+        model.set_random_seed(args.seed)
+    elif ckpt is None:
         env = VecNormalize(mon, gamma=gamma, **run["normalize"])
         try:
             model = Algo(run.get("policy", "MlpPolicy"), env, seed=args.seed, device=args.device,
@@ -302,7 +363,7 @@ def _train(args: Args) -> dict:
         if (ckpt / "replay_buffer.npz").is_file():
             load_replay_buffer(model.replay_buffer, ckpt / "replay_buffer.npz")
     eval_env = make_eval_env(args.task, args.eval_envs, env_kwargs, run["normalize"], args.eval_bank, args.eval_start,
-                             args.probe)
+                             args.probe, args.pair_view, args.log_start)
     if replace:
         clear_run_dir(out)
     out.mkdir(parents=True, exist_ok=True)

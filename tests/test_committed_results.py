@@ -161,6 +161,10 @@ def test_random_unjam_v1_rows():
               (model("random_unjam_v1_ppo_partial_s3"), "agents/models/random_unjam_v1_ppo_partial_s*/model.zip", 2,
                False),
               (model("random_unjam_v1_sac_probe_s2"), "agents/models/random_unjam_v1_sac_probe_s*/model.zip", 1, False),
+              (model("random_unjam_v1_sac_free_probe_s3"), "agents/models/random_unjam_v1_sac_free_probe_s*/model.zip",
+               2, False),
+              (model("random_unjam_v1_sac_released_s1"), "agents/models/random_unjam_v1_sac_released_s*/model.zip",
+               0, False),
               ("identify", "identify", 0, False), ("identify-rest", "identify-rest", 0, False)],
           n_states=3, n_extrap=2)
     check(t, [("per-state", "per-state", 0, True), ("planner", "planner", 0, True)], n_states=1, n_extrap=1)
@@ -181,6 +185,10 @@ def test_random_position_v1_rows():
                "agents/models/random_position_v1_imitate_probe_s*/model.zip", 1, False),
               (model("random_position_v1_sac_probe_s3"), "agents/models/random_position_v1_sac_probe_s*/model.zip", 2,
                False),
+              (model("random_position_v1_sac_free_probe_s1"),
+               "agents/models/random_position_v1_sac_free_probe_s*/model.zip", 0, False),
+              (model("random_position_v1_sac_released_s2"),
+               "agents/models/random_position_v1_sac_released_s*/model.zip", 1, False),
               # the identifying planner's fit runs in LAPACK (scipy), whose last bits are the CPU's
               ("identify", "identify", 0, False), ("identify-rest", "identify-rest", 0, False)],
           n_states=2, n_extrap=1)

@@ -62,10 +62,10 @@ def convert_dir(directory, trust_pickle: bool = False, log=print) -> dict:
         args = run["args"]
         kw = {k: v for k, v in run["env_kwargs"].items() if k != "bank_file"}
         venv = SB3VecEnv.from_id(task_spec(args["task"]).env_id, 1, **kw)
-        if args.get("probe") is not None:
+        if args.get("probe") is not None or args.get("pair_view"):
             from ..probe_first import ProbeFirstVecEnv
 
-            venv = ProbeFirstVecEnv(venv, args["probe"], venv.venv.two_amp_max)
+            venv = ProbeFirstVecEnv(venv, args.get("probe"), venv.venv.two_amp_max, bool(args.get("log_start")))
         old = load_vecnormalize(pkl, venv, trust_pickle=True)
         state = vecnormalize_state(old)
         tmp = js.with_name(js.name + ".new")

@@ -67,7 +67,7 @@ def _names(types) -> str:
 def check_manifest(d, where: str, need_files: bool = True) -> dict:
     """A run.json's content checked before anything is loaded: the keys of ``MANIFEST_KEYS`` with
     their types (no other key); ``args`` of ``config.Args``'s fields and types (algo of
-    ``ALGOS``, task of ``TASKS``, observation full or partial, probe > 0, seed >= 0); ``env_id``
+    ``ALGOS``, task of ``TASKS``, observation full or partial, probe > 0, not both probe and pair_view, log_start only with pair_view, seed >= 0); ``env_id``
     the task's; ``env_kwargs`` (``config.check_env_kwargs``) whose observation layout is
     ``args.observation``'s; ``frame_stack`` 1..64; ``record`` (if any) agreeing with them;
     ``hyperparams`` (if any) that ``config.check_hyperparams`` accepts; ``files``: role ->
@@ -106,6 +106,13 @@ def check_manifest(d, where: str, need_files: bool = True) -> dict:
     probe = args.get("probe")
     if probe is not None and not probe > 0:
         raise ValueError(f"{where}: args.probe: expected null or a number > 0, got {probe!r}")
+    pair_view = args.get("pair_view", False)
+    if pair_view and probe is not None:
+        raise ValueError(f"{where}: args.pair_view and args.probe {probe!r}: a run has a forced probe or none")
+    log_start = args.get("log_start", False)
+    if log_start and not pair_view:
+        raise ValueError(f"{where}: args.log_start without args.pair_view: a log-scaled first action is the pair "
+                         "view's")
     if args.get("seed", 0) < 0:
         raise ValueError(f"{where}: args.seed: expected an integer >= 0, got {args['seed']!r}")
     if "env_kwargs" in args:
@@ -131,6 +138,12 @@ def check_manifest(d, where: str, need_files: bool = True) -> dict:
                 raise ValueError(f"{where}: record.{k} {rec[k]!r} differs from the run's {v!r}")
         if rec.get("probe") != probe:
             raise ValueError(f"{where}: record.probe {rec.get('probe')!r} differs from args.probe {probe!r}")
+        if rec.get("pair_view", False) != pair_view:
+            raise ValueError(f"{where}: record.pair_view {rec.get('pair_view', False)!r} differs from args.pair_view "
+                             f"{pair_view!r}")
+        if rec.get("log_start", False) != log_start:
+            raise ValueError(f"{where}: record.log_start {rec.get('log_start', False)!r} differs from args.log_start "
+                             f"{log_start!r}")
     if "hyperparams" in d:
         check_hyperparams(d["hyperparams"], args["algo"], f"{where}: hyperparams")
     files = d.get("files", {})
