@@ -383,12 +383,13 @@ def plot_learning_curves(curves: list[dict], path: str, title: str = "") -> None
     plt = _pyplot()
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4))
     key = lambda c: (c["algo"], c["task"], c.get("observation", "full"), c.get("bank", ""),  # noqa: E731
-                     c.get("probe") or 0.0)
+                     c.get("probe") or 0.0, " ".join(w for k, w in (("pair_view", "pair view"), ("log_start", "log start"),
+                                                                     ("init_from", "released")) if c.get(k)))
     groups = sorted({key(c) for c in curves})
     for c in curves:
-        algo, tsk, obs, bank, probe = key(c)
+        algo, tsk, obs, bank, probe, free = key(c)
         lab = (f"{algo.upper()} {tsk}{' partial' if obs != 'full' else ''}{' ' + bank if bank else ''}"
-               f"{f' probe {probe:g}' if probe else ''} s{c['seed']}")
+               f"{f' probe {probe:g}' if probe else ''}{' ' + free if free else ''} s{c['seed']}")
         for ax, y in ((a1, 100 * np.array(c["success_rate"])), (a2, 1e3 * np.array(c["mean_heat"]))):
             ax.plot(c["timesteps"], y, color=f"C{groups.index(key(c)) % 10}", alpha=0.8, label=lab)
     for ax, lab in ((a1, "eval-bank success rate (%)"), (a2, "eval-bank mean heat (×10⁻³)")):

@@ -219,4 +219,6 @@ def learning_curves(run_dirs) -> list[dict]:
         for k in ("pair_view", "log_start"):
             if args.get(k):
                 out[-1][k] = True
+        if args.get("init_from"):
+            out[-1]["init_from"] = args["init_from"]
     return out

@@ -7,7 +7,8 @@ baseline's model and hyperparameter files (``agents/model_dir.py``, ``agents/con
   project's reference CPU (torch capability ``RECORDED_CPU``; float32 kernels may differ in the
   last bit on another one, where the comparison is to 1e-6), and the same process's SB3 ``load``
   of the committed archive gives the same actions bit for bit on any CPU. ``STATISTICS``: digests
-  of the pickled statistics before their conversion to JSON, recomputed from the JSON.
+  of the pickled statistics before their conversion to JSON, recomputed from the JSON
+  (``JSON_STATISTICS``: of the directories written as JSON from the start, as committed).
 * A matrix of tampered directories (truncated, deleted, foreign and crafted files of each kind):
   each is a one-line ``ValueError`` naming the file and what was expected, and no crafted pickle
   or expression runs (``MARKER``: the directory a payload would create does not appear).
@@ -173,6 +174,24 @@ STATISTICS = {
     "sac_unjam_s3": "6496f9b34ca854fa",
 }
 
+#: Digests of the statistics of the model directories written as JSON from the start (no pickle
+#: ever), recorded when they were committed.
+JSON_STATISTICS = {
+    "random_position_v1_sac_free_probe_s1": "7b2de8105eba318e",
+    "random_position_v1_sac_free_probe_s2": "b54c1a0f917c42b9",
+    "random_position_v1_sac_free_probe_s3": "e41e3e8b074d4f1c",
+    "random_position_v1_sac_released_s1": "4b449b372fe247b6",
+    "random_position_v1_sac_released_s2": "58e11a167cbf1f77",
+    "random_position_v1_sac_released_s3": "612887cd8fdde76f",
+    "random_unjam_v1_sac_free_probe_s1": "f2970391e967f621",
+    "random_unjam_v1_sac_free_probe_s2": "b03234bacdad8c2c",
+    "random_unjam_v1_sac_free_probe_s3": "9d3f42342b16b6fd",
+    "random_unjam_v1_sac_log_start_s1": "ddf7a4ccc1df63f7",
+    "random_unjam_v1_sac_released_s1": "b936680864bfd041",
+    "random_unjam_v1_sac_released_s2": "dad777253bee7b84",
+    "random_unjam_v1_sac_released_s3": "64c66cd616dab79f",
+}
+
 #: What the evaluating parser gave for each committed hyperparameter file: (run settings, algorithm kwargs).
 OLD_PARSE = {
     "ppo_lstm_random_unjam_partial.yml": ({"n_envs": 16, "n_timesteps": 150000.0, "policy": "MlpLstmPolicy",
@@ -325,9 +344,10 @@ def _stats_digest(st: dict) -> str:
 
 def test_every_committed_model_directory_is_in_the_new_format():
     """No pickle; every manifest checks and names its files with their digests; the statistics
-    are the pickled ones bit for bit (``STATISTICS``: recorded from the pickles)."""
+    are the pickled ones bit for bit (``STATISTICS``: recorded from the pickles), or the committed
+    ones (``JSON_STATISTICS``)."""
     dirs = sorted(p.parent for p in MODELS.glob("*/model.zip"))
-    assert len(dirs) == 61 and not list(MODELS.glob("*/vecnormalize.pkl"))
+    assert len(dirs) == 61 + len(JSON_STATISTICS) and not list(MODELS.glob("*/vecnormalize.pkl"))
     seen = set()
     for d in dirs:
         run, man = M.read_manifest(d / "model.zip")
@@ -335,9 +355,9 @@ def test_every_committed_model_directory_is_in_the_new_format():
             M.read_named(d, run, role, str(man))
         if "vecnormalize" in run["files"]:
             st = M.check_vecnormalize_state(json.loads((d / "vecnormalize.json").read_text()), d.name)
-            assert _stats_digest(st) == STATISTICS[d.name], d.name
+            assert _stats_digest(st) == {**STATISTICS, **JSON_STATISTICS}[d.name], d.name
             seen.add(d.name)
-    assert seen == set(STATISTICS)
+    assert seen == set(STATISTICS) | set(JSON_STATISTICS)
 
 
 # ---------------------------------------------------------------------------------- the tampering matrix
