@@ -60,6 +60,17 @@ def log_start_actions(a, two_amp_max: float) -> np.ndarray:
     return aff.astype(np.float32)
 
 
+def _first_action(probe, two_amp_max: float, log_start: bool) -> tuple:
+    """(the probe checked or None, its action value or None, log_start) of an episode's first
+    half-cycle: a forced probe, or the agent's own action (on the log scale with ``log_start``)."""
+    if probe is None:
+        return None, None, bool(log_start)
+    if log_start:
+        raise ValueError("log_start: the episode's first action is the agent's, not a forced probe's")
+    p = check_probe(probe, two_amp_max)
+    return p, action_for_two_amp(p, two_amp_max)[0], False
+
+
 def _pair(prev: np.ndarray, obs: np.ndarray) -> np.ndarray:
     return np.concatenate([prev, obs], axis=-1).astype(np.float32)
 
@@ -70,11 +81,8 @@ class ProbeFirstVecEnv(VecEnvWrapper):
     ``two_amp_max``: the env's."""
 
     def __init__(self, venv, probe: float | None, two_amp_max: float, log_start: bool = False):
-        self.probe = None if probe is None else check_probe(probe, two_amp_max)
-        self.action_value = None if probe is None else action_for_two_amp(self.probe, two_amp_max)[0]
-        if log_start and probe is not None:
-            raise ValueError("log_start: the episode's first action is the agent's, not a forced probe's")
-        self.log_start, self.two_amp_max = bool(log_start), float(two_amp_max)
+        self.probe, self.action_value, self.log_start = _first_action(probe, two_amp_max, log_start)
+        self.two_amp_max = float(two_amp_max)
         box = venv.observation_space
         space = spaces.Box(np.concatenate([box.low, box.low]), np.concatenate([box.high, box.high]),
                            dtype=np.float32)
@@ -118,11 +126,8 @@ class ProbeFirstPolicy:
                  log_start: bool = False):
         self.model, self.vecnormalize, self.path = model, vecnormalize, path
         self.name = type(model).__name__.lower()
-        self.probe = None if probe is None else check_probe(probe, two_amp_max)
-        self.action_value = None if probe is None else action_for_two_amp(self.probe, two_amp_max)[0]
-        if log_start and probe is not None:
-            raise ValueError("log_start: the episode's first action is the agent's, not a forced probe's")
-        self.log_start, self.two_amp_max = bool(log_start), float(two_amp_max)
+        self.probe, self.action_value, self.log_start = _first_action(probe, two_amp_max, log_start)
+        self.two_amp_max = float(two_amp_max)
 
     def predict(self, obs, state=None, episode_start=None, deterministic: bool = True):
         o = np.asarray(obs, dtype=np.float32)

@@ -288,6 +288,17 @@ def _init_source(args: Args) -> dict:
     return {"run": run, "manifest": mpath, "dir": p.parent}
 
 
+def _continued(model_bytes: bytes, where: str, env, args: Args, algo_kwargs: dict, out: Path, seed: int):
+    """A saved model's archive (``model_dir.load_model``: nothing unpickled) set up to go on
+    learning in ``env``: the run's schedules, device and logging, re-seeded with ``seed``."""
+    schedules = {k: algo_kwargs[k] for k in ("learning_rate", "clip_range", "clip_range_vf", "train_freq")
+                 if k in algo_kwargs}
+    model = load_model(model_bytes, args.algo, env.observation_space, env.action_space, where, env=env,
+                       device=args.device, schedules=schedules, tensorboard_log=str(out / "tb"), verbose=args.verbose)
+    model.set_random_seed(seed)
+    return model
+
+
 def planned_record(args: Args) -> dict:
     """The record a run of ``args`` keeps in its directory (``check_run_dir`` compares it)."""
     return _resolve(args)["record"]
@@ -327,18 +338,13 @@ def _train(args: Args) -> dict:
                              args.log_start)
     if ckpt is None and r["init"] is not None:
         src = r["init"]
-        where = str(src["dir"] / "model.zip")
-        model_bytes = read_named(src["dir"], src["run"], "model", str(src["manifest"]))
-        norm = src["run"]["files"].get("vecnormalize")
+        files = src["run"]["files"]
+        norm = files.get("vecnormalize")
         env = VecNormalize(mon, gamma=gamma, **run["normalize"]) if norm is None else load_vecnormalize(
             src["dir"] / norm["path"], mon, training=True,
             data=read_named(src["dir"], src["run"], "vecnormalize", str(src["manifest"]), MAX_JSON_BYTES))
-        schedules = {k: algo_kwargs[k] for k in ("learning_rate", "clip_range", "clip_range_vf", "train_freq")
-                     if k in algo_kwargs}
-        model = load_model(model_bytes, args.algo, env.observation_space, env.action_space, where, env=env,
-                           device=args.device, schedules=schedules, tensorboard_log=str(out / "tb"),
-                           verbose=args.verbose)
-        model.set_random_seed(args.seed)
+        model = _continued(read_named(src["dir"], src["run"], "model", str(src["manifest"])),
+                           str(src["dir"] / files["model"]["path"]), env, args, algo_kwargs, out, args.seed)
     elif ckpt is None:
         env = VecNormalize(mon, gamma=gamma, **run["normalize"])
         try:
@@ -354,12 +360,8 @@ def _train(args: Args) -> dict:
                                  f"({TRUST}); train it again with --force")
         env = load_vecnormalize(ckpt / NORM_FILE, mon, training=True) if (ckpt / NORM_FILE).is_file() \
             else VecNormalize(mon, gamma=gamma, **run["normalize"])
-        schedules = {k: algo_kwargs[k] for k in ("learning_rate", "clip_range", "clip_range_vf", "train_freq")
-                     if k in algo_kwargs}
-        model = load_model(read_bytes(ckpt / "model.zip", 2**30, "model"), args.algo, env.observation_space,
-                           env.action_space, str(ckpt / "model.zip"), env=env, device=args.device,
-                           schedules=schedules, tensorboard_log=str(out / "tb"), verbose=args.verbose)
-        model.set_random_seed(args.seed + done_steps)
+        model = _continued(read_bytes(ckpt / "model.zip", 2**30, "model"), str(ckpt / "model.zip"), env, args,
+                           algo_kwargs, out, args.seed + done_steps)
         if (ckpt / "replay_buffer.npz").is_file():
             load_replay_buffer(model.replay_buffer, ckpt / "replay_buffer.npz")
     eval_env = make_eval_env(args.task, args.eval_envs, env_kwargs, run["normalize"], args.eval_bank, args.eval_start,

@@ -67,8 +67,8 @@ def _names(types) -> str:
 def check_manifest(d, where: str, need_files: bool = True) -> dict:
     """A run.json's content checked before anything is loaded: the keys of ``MANIFEST_KEYS`` with
     their types (no other key); ``args`` of ``config.Args``'s fields and types (algo of
-    ``ALGOS``, task of ``TASKS``, observation full or partial, probe > 0, not both probe and pair_view, log_start only with pair_view, seed >= 0); ``env_id``
-    the task's; ``env_kwargs`` (``config.check_env_kwargs``) whose observation layout is
+    ``ALGOS``, task of ``TASKS``, observation full or partial, probe > 0, not both probe and
+    pair_view, log_start only with pair_view, seed >= 0); ``env_id`` the task's; ``env_kwargs`` (``config.check_env_kwargs``) whose observation layout is
     ``args.observation``'s; ``frame_stack`` 1..64; ``record`` (if any) agreeing with them;
     ``hyperparams`` (if any) that ``config.check_hyperparams`` accepts; ``files``: role ->
     {"path": a file name of this directory, "sha256"} with a "model" (``need_files``: required,
