@@ -31,7 +31,6 @@ On the train bank only (the eval and extrap banks are never read):
 
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 
@@ -46,7 +45,7 @@ from .fits import gbm, ridge_gbm
 from .outputs import commit_main, commit_module, write_file
 from .policy import ObservationDecoder, file_digest
 from .rollouts import banks_of, cache_dir, cache_key
-from .searches import Search, select_best
+from .searches import Search, cached_fit, save_fit_record, select_best
 from .trees import to_arrays
 
 #: The probes the fit chooses from (2A of the first half-cycle; heat = 2A: to probe / 2 and back).
@@ -234,17 +233,9 @@ def fit_adaptive(task: str, probes=None, n_tune: int = N_TUNE, use_cache: bool =
     tune = idx[:n_tune]
     key = cache_key("adapt", spec.env_id, spec.kwargs, bank.fingerprint(idx), tuple(probes), BISECT, MARGINS,
                     GROWTHS, SPREADS, n_tune, _sklearn_version(), *(() if base == "trees" else (base,)))
-    d = cache_dir() / "adapt"
-    d.mkdir(exist_ok=True)
-    path, rec_path = d / f"{key}.npz", d / f"{key}.json"
-    if use_cache and path.is_file() and rec_path.is_file():
-        try:  # a record naming the file's digest, and a file that is a module: reused
-            rec = json.loads(rec_path.read_text())
-            if rec.get("digest") == file_digest(path):
-                AdaptationModule.load(path)
-                return Search(**rec["search"])
-        except (ValueError, TypeError, KeyError):
-            pass
+    path, rec_path, cached = cached_fit("adapt", key, AdaptationModule.load, use_cache)
+    if cached is not None:
+        return cached
     t0 = time.perf_counter()
     dec = ObservationDecoder.for_task(task)
     per, fitted = {}, {}
@@ -275,7 +266,7 @@ def fit_adaptive(task: str, probes=None, n_tune: int = N_TUNE, use_cache: bool =
                     [per[q]["selection"]["heat"] for q in params], best, sel["success"], sel["heat"],
                     time.perf_counter() - t0, {"probe": p, "per_probe": {f"{q:g}": per[q] for q in params},
                                                "n_fit": len(idx), "base": base})
-    write_file(rec_path, json.dumps({"digest": best["digest"], "search": search.to_dict()}, indent=1).encode())
+    save_fit_record(rec_path, search)
     return search
 
 

@@ -38,7 +38,6 @@ On the train bank only (the eval and extrap banks are never read):
 from __future__ import annotations
 
 import io
-import json
 import time
 from pathlib import Path
 
@@ -54,7 +53,7 @@ from .lander import NEXT_ENTRIES, LanderModule, LanderPolicy, next_features
 from .outputs import commit_main, commit_module, write_file
 from .policy import ObservationDecoder, file_digest
 from .rollouts import banks_of, cache_dir, cache_key
-from .searches import Search, select_best
+from .searches import Search, cached_fit, save_fit_record, select_best
 from .trees import to_arrays
 
 #: The probe (the adaptive agent's: the first half-cycle's 2A).
@@ -391,17 +390,9 @@ def fit_lander(task: str, use_cache: bool = True, progress: bool = False,
     key = cache_key("land", spec.env_id, spec.kwargs, bank.fingerprint(list(range(n))), PROBE, BISECT, RANGE, SHORTS,
                     N_FIT, MARGINS_FIRST, MARGINS_NEXT, HEAT_BAR, HEAT_CAP, _sklearn_version(),
                     *(() if dagger_rounds == 0 else ("dagger", dagger_rounds, DAGGER_SWINGS)))
-    d = cache_dir() / "land"
-    d.mkdir(exist_ok=True)
-    path, rec_path = d / f"{key}.npz", d / f"{key}.json"
-    if use_cache and path.is_file() and rec_path.is_file():
-        try:  # a record naming the file's digest, and a file that is a module: reused
-            rec = json.loads(rec_path.read_text())
-            if rec.get("digest") == file_digest(path):
-                LanderModule.load(path, ObservationDecoder.for_task(task).n)
-                return Search(**rec["search"])
-        except (ValueError, TypeError, KeyError):
-            pass
+    path, rec_path, cached = cached_fit("land", key, lambda f: LanderModule.load(f, ObservationDecoder.for_task(task).n), use_cache)
+    if cached is not None:
+        return cached
     t0 = time.perf_counter()
     data = window_data(task, n, use_cache, progress)
     t_data = time.perf_counter() - t0
@@ -432,7 +423,7 @@ def fit_lander(task: str, use_cache: bool = True, progress: bool = False,
                      "heat_bar": HEAT_BAR, "n_grid": len(params), "dagger_rounds": rounds,
                      "visited_states": [len(v["entry"]) for v in visited],
                      "seconds": {"data": t_data, "fit": t_fit, "selection": t_sel, "dagger": t_dagger}})
-    write_file(rec_path, json.dumps({"digest": best["digest"], "search": search.to_dict()}, indent=1).encode())
+    save_fit_record(rec_path, search)
     return search
 
 

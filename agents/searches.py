@@ -14,6 +14,7 @@ until its end), then the smaller parameter (a rule spec's index).
 
 from __future__ import annotations
 
+import json
 import time
 from dataclasses import asdict, dataclass, field, replace
 from typing import Sequence
@@ -21,8 +22,9 @@ from typing import Sequence
 import numpy as np
 
 from . import components, task_spec
-from .policy import ObservationDecoder
-from .rollouts import banks_of, state_results
+from .outputs import write_file
+from .policy import ObservationDecoder, file_digest
+from .rollouts import banks_of, cache_dir, state_results
 from .rules import PROBE_GROWTH, reference_dead_swing
 
 
@@ -136,6 +138,30 @@ class Search:
 
     def to_dict(self):
         return asdict(self)
+
+
+def cached_fit(sub: str, key: str, load, use_cache: bool = True) -> tuple:
+    """(module file, record file, the record's ``Search`` or None) of a fitted module cached in
+    ``cache_dir()/sub/`` under ``key``: the ``Search`` when ``use_cache``, both files are there,
+    the record names the module file's digest and ``load(path)`` accepts the file; else None (fit
+    again, then ``save_fit_record``)."""
+    d = cache_dir() / sub
+    d.mkdir(exist_ok=True)
+    path, rec_path = d / f"{key}.npz", d / f"{key}.json"
+    if use_cache and path.is_file() and rec_path.is_file():
+        try:  # a record naming the file's digest, and a file that is a module: reused
+            rec = json.loads(rec_path.read_text())
+            if rec.get("digest") == file_digest(path):
+                load(path)
+                return path, rec_path, Search(**rec["search"])
+        except (ValueError, TypeError, KeyError):
+            pass
+    return path, rec_path, None
+
+
+def save_fit_record(rec_path, search: "Search") -> None:
+    """The record ``cached_fit`` reads back: the module file's digest (``search.best``'s) and the search."""
+    write_file(rec_path, json.dumps({"digest": search.best["digest"], "search": search.to_dict()}, indent=1).encode())
 
 
 def bank_physics(task: str, bank: str, indices) -> tuple[list, np.ndarray, np.ndarray]:
