@@ -75,8 +75,8 @@ agents-evaluate: setup
 	  --policy best-fixed --policy best-fixed:0.15 --policy eq11 --policy tension \
 	  --policy "PPO=agents/models/ppo_position_s*/model.zip" --policy "SAC=agents/models/sac_position_s*/model.zip" \
 	  --policy per-state --reference best-fixed:0.15
-	$(VENV)/bin/slider-chain evaluate --task unjam --curves "agents/models/*_unjam_s*" --out agents/results
-	$(VENV)/bin/slider-chain evaluate --task position --curves "agents/models/*_position_s*" --out agents/results
+	$(VENV)/bin/slider-chain evaluate --task unjam --curves "agents/models/*_unjam_s*" --out agents/results --force
+	$(VENV)/bin/slider-chain evaluate --task position --curves "agents/models/*_position_s*" --out agents/results --force
 
 # The agents of the randomised chains: the whole grid (algorithm x task x observation x seed,
 # budgets in agents/hyperparams/*_random_*.yml), two runs at a time on one core each, through the
@@ -106,8 +106,8 @@ agents-random-evaluate: setup
 	  --policy "PPO full=agents/models/random_position_ppo_full_s*/model.zip" \
 	  --policy "SAC full=agents/models/random_position_sac_full_s*/model.zip" \
 	  --policy per-state --policy planner
-	$(VENV)/bin/slider-chain evaluate --task random_unjam --curves "agents/models/random_unjam_*" --out agents/results
-	$(VENV)/bin/slider-chain evaluate --task random_position --curves "agents/models/random_position_*" --out agents/results
+	$(VENV)/bin/slider-chain evaluate --task random_unjam --curves "agents/models/random_unjam_*" --out agents/results --force
+	$(VENV)/bin/slider-chain evaluate --task random_position --curves "agents/models/random_position_*" --out agents/results --force
 
 # The v1 benchmark (settled starts): the v1 grid (SAC full on both tasks, PPO and SAC on the
 # partial view of unjam; 3 seeds; agents/hyperparams/*_v1*.yml), resumable as above.
@@ -238,8 +238,8 @@ agents-v1-evaluate: setup
 	$(VENV)/bin/slider-chain leak --task random_unjam --task random_unjam_v1 --task random_position_v1 \
 	  --amplitude random_unjam_v1 random_position_v1 \
 	  --workers 2 --out agents/results
-	$(VENV)/bin/slider-chain evaluate --task random_unjam_v1 --curves "agents/models/random_unjam_v1_*" --out agents/results
-	$(VENV)/bin/slider-chain evaluate --task random_position_v1 --curves "agents/models/random_position_v1_*" --out agents/results
+	$(VENV)/bin/slider-chain evaluate --task random_unjam_v1 --curves "agents/models/random_unjam_v1_*" --out agents/results --force
+	$(VENV)/bin/slider-chain evaluate --task random_position_v1 --curves "agents/models/random_position_v1_*" --out agents/results --force
 
 # This documentation site (mkdocs-material + mkdocstrings; docs/, mkdocs.yml) into site/
 # (git-ignored), built strictly: a warning is an error. `.venv/bin/mkdocs serve` previews it.

@@ -26,7 +26,7 @@ from slider_env.envs.vector import MAX_NUM_ENVS
 from . import TASKS, config, registry, task_spec
 from .demo import register as register_demo
 from .grid import register as register_grid
-from .outputs import DirectoryLock
+from .outputs import DirectoryLock, refusal
 
 
 def check_train_args(a) -> None:
@@ -148,6 +148,9 @@ def _curves(a) -> int:
         raise ValueError(f"--curves: no training run directory (with eval/heat.npz) matches {a.curves}")
     out = check_output_dir("--out", a.out or config.OUT_ROOT)
     name = f"learning_curves_{a.task}"
+    for f in (out / f"{name}.png", out / f"{name}.json"):
+        if f.exists() and not a.force:
+            raise ValueError(refusal("--out", out, f"the learning curves {f.name}"))
     plot_learning_curves(curves, str(out / f"{name}.png"), f"{a.task}: evaluations during training (monitoring only)")
     (out / f"{name}.json").write_text(json.dumps(curves))
     for c in curves:
@@ -195,7 +198,8 @@ def register_evaluate(sub) -> None:
                    help="instead: plot the learning curves of training run directories")
     p.add_argument("--add", action="store_true",
                    help="add the --policy rows to the result in --out, keeping its rows as they are")
-    p.add_argument("--force", action="store_true", help="with --add: replace a row of the same label")
+    p.add_argument("--force", action="store_true", help="with --add: replace a row of the same label; with --curves: replace the learning "
+                        "curves the --out folder holds")
     p.set_defaults(func=_cmd_evaluate)
 
 

@@ -195,17 +195,20 @@ def test_random_position_v1_rows():
     check(t, [("per-state", "per-state", 0, True), ("planner", "planner", 0, True)], n_states=1, n_extrap=1)
 
 
-@pytest.mark.parametrize("task", ["unjam", "position", "random_unjam", "random_position", "random_unjam_v1",
-                                  "random_position_v1"])
-def test_committed_statistics_follow_from_the_committed_outcomes(task):
-    """Every row's statistics recomputed from its committed per-state outcomes are the committed
-    ones (the v0 files were made before the replicas: their summaries lack the replica keys), and
-    the committed markdown table is the one the rows give."""
+TABLES = ["unjam", "position", "random_unjam", "random_position", "random_unjam_v1", "random_position_v1"]
+
+
+def _check_statistics(task: str, rows) -> None:
+    """The statistics of the committed rows ``rows`` (indices) of ``task`` recomputed from their
+    committed per-state outcomes are the committed ones (the v0 files were made before the
+    replicas: their summaries lack the replica keys), and the committed markdown table is the one
+    all the rows give."""
     from slider_env.benchmark.report import markdown_table
     from slider_env.benchmark.stats import N_BOOT, summarize
 
     res = committed(task)
-    for r in res["rows"]:
+    for i in rows:
+        r = res["rows"][i]
         for b in res["sets"]:
             got = summarize(r["outcomes"][b], N_BOOT, per_replica="replicas" in res and "n_replicas" in r["summary"][b])
             want = r["summary"][b]
@@ -217,6 +220,22 @@ def test_committed_statistics_follow_from_the_committed_outcomes(task):
         why = ("the best fixed amplitude, by default" if res["reference"] == "best-fixed" else "--reference")
         table = markdown_table(task, res["env_id"], res["rows"], res["sets"], ref, why, N_BOOT)
         assert table == res["table_markdown"] == (RESULTS / f"{task}_table.md").read_text().rstrip("\n")
+
+
+@pytest.mark.parametrize("task", TABLES)
+def test_committed_statistics_follow_from_the_committed_outcomes(task):
+    """The table and every fourth of its rows (from the first) and the last,
+    recomputed from the committed outcomes (``_check_statistics``); every row: the slow test below
+    (each row's 10^4-resample bootstraps take ~1 s: the six whole tables ~100 s)."""
+    n = len(committed(task)["rows"])
+    _check_statistics(task, sorted({*range(0, n, 4), n - 1}))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("task", TABLES)
+def test_every_committed_row_statistics_follow_from_its_outcomes(task):
+    """Every row of every committed table recomputed from its outcomes (``_check_statistics``)."""
+    _check_statistics(task, range(len(committed(task)["rows"])))
 
 
 #: The committed modules of the fitted array agents (adaptive, lander), by spec.

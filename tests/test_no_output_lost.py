@@ -12,7 +12,8 @@
   warning, and the result is the one computed afresh.
 * ``set_state`` refuses a garbage last-step record, an absurd step count, an unknown start set
   and a negative start index (naming the field; ``render`` then still works); the vector env
-  bounds ``num_envs``; ``evaluate --curves`` refuses ``--policy``.
+  bounds ``num_envs``; ``evaluate --curves`` refuses ``--policy``, and replaces
+  learning curves only with ``--force``.
 
 The commands run in this process (``inprocess_cli``) on tiny budgets; the expensive inner
 parts that a test does not exercise (training in ``tune``, the R² fits of ``leak``, the tuning
@@ -503,6 +504,25 @@ def test_curves_with_a_policy_is_refused(tmp_path):
     rc, _, err = run(["evaluate", "--curves", str(tmp_path / "*"), "--policy", "fixed:0.02", "--out", tmp_path])
     one_line_error(rc, err, "--curves", "--policy")
     assert np.all([not p.name.startswith("learning_curves") for p in tmp_path.iterdir()])
+
+
+def test_curves_refuse_to_replace_curves_without_force(tmp_path):
+    """``evaluate --curves`` into a folder that holds that task's learning curves: refused in one
+    line, the files unchanged; ``--force`` replaces them."""
+    src = tmp_path / "random_unjam_v1_sac_probe_s1"
+    shutil.copytree(ROOT / "agents/models/random_unjam_v1_sac_probe_s1", src)
+    args = ["evaluate", "--task", "random_unjam_v1", "--curves", str(src), "--out", tmp_path / "res"]
+    rc, _, err = run(args)
+    assert rc == 0, err
+    png = tmp_path / "res/learning_curves_random_unjam_v1.png"
+    (tmp_path / "res/learning_curves_random_unjam_v1.json").write_text("[]")
+    before = png.read_bytes()
+    rc, _, err = run(args)
+    one_line_error(rc, err, "--out", "--force", "learning_curves_random_unjam_v1")
+    assert png.read_bytes() == before and (tmp_path / "res/learning_curves_random_unjam_v1.json").read_text() == "[]"
+    rc, _, err = run([*args, "--force"])
+    assert rc == 0, err
+    assert json.loads((tmp_path / "res/learning_curves_random_unjam_v1.json").read_text())[0]["timesteps"]
 
 
 def test_evaluate_out_on_a_full_disk_is_one_line_and_leaves_no_truncated_file(tmp_path, monkeypatch):
