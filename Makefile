@@ -188,6 +188,7 @@ agents-v1-adapt: setup
 	  --rows-dir slider_env/benchmark/reference/SliderChainRandom-v1 --workers 2 --replicas 3 --policy adapt
 	$(PY) -m slider_chain_agents.adapt_fit --commit agents/models/random_unjam_v1_adapt --force
 	$(PY) -m slider_chain_agents.windows --out agents/results --force
+	$(PY) -m slider_chain_agents.windows --probe 5e-4 --out agents/results --force
 
 # The adaptive agent with a linear base (ridge + trees on its residual, spec adapt-linear): its fit
 # (the probe the trees' fit chose), its row added to the committed table, its module committed.
