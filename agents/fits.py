@@ -5,7 +5,6 @@ by the supervised baseline, ``fit_supervised``, and the probe-and-read agent, ``
 from __future__ import annotations
 
 import hashlib
-import os
 import time
 
 import numpy as np
@@ -68,13 +67,14 @@ def fit_with_margin(what: str, kind: str, task: str, idx: list, X: np.ndarray, y
     train entry ``idx[s]``'s best amplitude; 5-fold out-of-fold predictions f_oof and the margin m
     of the task's ``margin`` grid whose episodes ({**base, "two_amp": exp(f_oof + m)}, ``base``
     default the fixed amplitude) give the best ``select_best`` on those entries; the final
-    regressor fitted on all rows, pickled in ``cache_dir()/<kind>/`` named by ``cache_key(kind,
-    *key_parts)`` (fitted and written atomically unless cached and ``use_cache``). ``best``: the
+    regressor fitted on all rows, saved as arrays (``trees``: the ensemble "model") in
+    ``cache_dir()/<kind>/`` named by ``cache_key(kind, *key_parts)`` (fitted and written
+    atomically unless cached and ``use_cache``). ``best``: the
     policy spec {"policy": what, "path", **spec_extra, "margin", "digest"}; ``extra``: the
     out-of-fold R^2, the margin and ``extra``."""
-    import pickle
-
     from sklearn.model_selection import KFold, cross_val_predict
+
+    from .trees import TreeEnsemble, save_ensembles
 
     oof = cross_val_predict(gbm(), X, y, cv=KFold(5, shuffle=True, random_state=0))
     margins = np.array(grids_of(task).margin)
@@ -84,12 +84,9 @@ def fit_with_margin(what: str, kind: str, task: str, idx: list, X: np.ndarray, y
     j = select_best(margins, tab["success"], tab["heat"])
     d = cache_dir() / kind
     d.mkdir(exist_ok=True)
-    path = d / f"{cache_key(kind, *key_parts)}.pkl"
+    path = d / f"{cache_key(kind, *key_parts)}.npz"
     if not (use_cache and path.is_file()):
-        model = gbm().fit(X, y)
-        tmp = path.with_suffix(f".{os.getpid()}.tmp")
-        tmp.write_bytes(pickle.dumps(model))
-        os.replace(tmp, path)
+        save_ensembles(path, {"model": TreeEnsemble.from_sklearn(gbm().fit(X, y))})
     m = float(margins[j])
     best = {"policy": what, "path": str(path), **(spec_extra or {}), "margin": m, "digest": file_digest(path)}
     r2 = float(1.0 - np.mean((y - oof) ** 2) / np.var(y))
@@ -103,7 +100,7 @@ def fit_supervised(task: str, workers=None, use_cache: bool = True, progress: bo
     """The "read the chain" baseline's regressor and margin (``fit_with_margin``): on the first
     ``n_supervised`` train entries, the log of each state's per-state best amplitude
     (``per_state_bound``) regressed on its reset observation (the task's default, full view),
-    the margin's episodes fixed amplitudes 2A = exp(f_oof + m), the regressor pickled in
+    the margin's episodes fixed amplitudes 2A = exp(f_oof + m), the regressor saved as arrays in
     ``cache_dir()/supervised/``. ``best``: the policy spec {"policy": "supervised", "path",
     "margin", "digest"}; ``extra``: the out-of-fold R^2 and the margin."""
     import sklearn

@@ -1,17 +1,40 @@
 """The learned policies of the baselines, with the SB3 ``predict`` interface: ``Supervised``
 (one swing regressed on the reset view, ``fits.fit_supervised``) and ``ModelPolicy`` (the
 model-based agent's inverted quantile models of the jump, ``model_based``). Their model files
-are checked against the digest their spec names before they are read."""
+are tree ensembles as arrays (``trees``: no pickle is read), checked against the digest their
+spec names before they are read, and predict as scikit-learn did bit for bit (``sequential``)."""
 
 from __future__ import annotations
 
-import hashlib
-from pathlib import Path
+import math
 
 import numpy as np
 
-from .policy import BaselinePolicy, ObservationDecoder, file_digest, one_thread
+from .policy import BaselinePolicy, ObservationDecoder, one_thread
 from .policy import row_state as _row_state
+from .trees import load_regressor_file
+
+
+def quantile_name(q: float) -> str:
+    """The name of the ensemble of the quantile level ``q`` in a model-based agent's file."""
+    return f"q{float(q)!r}"
+
+
+def quantile_levels(path, names: list) -> tuple:
+    """The sorted quantile levels of the ensembles ``names`` of a model-based agent's file
+    (each ``quantile_name`` of a level in (0, 1), at least three); ``ValueError`` otherwise."""
+    levels = []
+    for n in names:
+        try:
+            q = float(n[1:]) if n.startswith("q") else math.nan
+        except ValueError:
+            q = math.nan
+        if not (0.0 < q < 1.0) or quantile_name(q) != n:
+            raise ValueError(f"{path}: the model-based agent's file holds ensembles q<level>, level in (0, 1); got {n!r}")
+        levels.append(q)
+    if len(levels) < 3:
+        raise ValueError(f"{path}: the model-based agent needs at least 3 quantile models, the file holds {len(levels)}")
+    return tuple(sorted(levels))
 
 
 # ---------------------------------------------------------------------------------- policies
@@ -24,20 +47,17 @@ class Supervised(BaselinePolicy):
     name = "supervised"
 
     def __init__(self, decoder: ObservationDecoder, path: str, margin: float = 0.0, digest: str | None = None):
-        import pickle
-
         super().__init__(decoder.two_amp_max)
-        data = Path(path).read_bytes()  # checked, then unpickled: the same bytes
-        if digest is not None and hashlib.sha256(data).hexdigest()[:20] != digest:
-            raise ValueError(f"the supervised model {path!r} is not the one its spec names (digest)")
-        self.model = pickle.loads(data)  # noqa: S301 - the project's own cache file, checked by its digest
+        self.model = load_regressor_file(path, ("model",), digest, "supervised model")["model"]
+        if self.model.n_features != decoder.dim:
+            raise ValueError(f"the supervised model {path!r} reads {self.model.n_features} features, the view has {decoder.dim}")
         self.margin = float(margin)
 
     def two_amps(self, obs, state, episode_start):
         st, starts = _row_state(state, episode_start, obs.shape[0], 1)
         if starts.any():
             with one_thread():
-                st[starts, 0] = np.exp(self.model.predict(obs[starts].astype(np.float64)) + self.margin)
+                st[starts, 0] = np.exp(self.model.predict(obs[starts].astype(np.float64), sequential=True) + self.margin)
         return st[:, 0].copy(), st
 
 
@@ -55,14 +75,14 @@ class ModelPolicy(BaselinePolicy):
 
     def __init__(self, decoder: ObservationDecoder, path: str, q: int = 1, kappa: float = 0.0,
                  digest: str | None = None):
-        import pickle
-
         super().__init__(decoder.two_amp_max)
-        if digest is not None and file_digest(path) != digest:
-            raise ValueError(f"the model {path!r} is not the one its spec names (digest)")
-        with open(path, "rb") as f:
-            saved = pickle.load(f)  # noqa: S301 - the project's own cache file, checked by its digest
-        self.models, self.quantiles = saved["models"], saved["quantiles"]
+        ens = load_regressor_file(path, None, digest, "model-based agent's model")
+        self.quantiles = quantile_levels(path, list(ens))
+        self.models = [ens[quantile_name(q)] for q in self.quantiles]
+        for m in self.models:
+            if m.n_features != decoder.dim + 1:
+                raise ValueError(f"the model {path!r} reads {m.n_features} features, expected {decoder.dim + 1} "
+                                 "(the view and log 2A)")
         self.decoder, self.q, self.kappa = decoder, int(q), float(kappa)
         self.grid = np.linspace(0.0, self.two_amp_max, self.GRID + 1)[1:]
 
@@ -73,7 +93,7 @@ class ModelPolicy(BaselinePolicy):
         X = np.concatenate([np.repeat(obs.astype(np.float64), G, axis=0),
                             np.tile(np.log(self.grid), K)[:, None]], axis=1)
         with one_thread():
-            return np.stack([self.models[i].predict(X).reshape(K, G) for i in which], axis=1)
+            return np.stack([self.models[i].predict(X, sequential=True).reshape(K, G) for i in which], axis=1)
 
     def two_amps(self, obs, state, episode_start):
         x = self.decoder.displacement(obs)

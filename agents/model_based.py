@@ -9,7 +9,8 @@
    the task's default (full) one: the agent reads only what a policy reads.
 2. Model (``fit``): gradient-boosting quantile regressors of the jump on (observation, log 2A)
    for the quantiles ``QUANTILES`` (scikit-learn ``HistGradientBoostingRegressor``,
-   ``loss="quantile"``), pickled in the agents' cache (``model/``).
+   ``loss="quantile"``), saved as arrays in the agents' cache (``model/``: ``trees``, one ensemble
+   per quantile, ``learned.quantile_name``; no pickle).
 3. Policy: ``baselines.ModelPolicy`` (the grid inversion); its ``q`` (unjam) or ``kappa``
    (position) selected on the first ``n_tune`` (default ``N_TUNE``, 128, or ``n_states`` if
    fewer) train entries by ``baselines.select_best`` (the highest success rate, then the lowest
@@ -31,7 +32,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import pickle
 import time
 
 import numpy as np
@@ -39,7 +39,9 @@ import numpy as np
 from slider_env.parallel import parallel_map
 
 from . import make_env, policy, rollouts, searches, task_spec
+from .learned import quantile_name
 from .outputs import FileLock, write_file
+from .trees import TreeEnsemble, ensembles_bytes
 
 QUANTILES = (0.1, 0.5, 0.8, 0.9, 0.95, 0.99)
 #: Position: the quantiles of the (low, median, high) interval ModelPolicy uses are the first,
@@ -130,7 +132,7 @@ def fit(task: str, n_states: int = 2048, n_tune: int | None = None, episodes: in
         range(n_states)))
     d = rollouts.cache_dir() / "model"
     d.mkdir(exist_ok=True)
-    path, meta_path = d / f"{key}.pkl", d / f"{key}.json"
+    path, meta_path = d / f"{key}.npz", d / f"{key}.json"
     t0 = time.perf_counter()
     with FileLock(d / f"{key}.lock", f"the model-based fit {key} ({task}, n_states {n_states}, episodes {episodes})"):
         meta = cached_meta(path, meta_path) if use_cache and not force else None
@@ -141,7 +143,7 @@ def fit(task: str, n_states: int = 2048, n_tune: int | None = None, episodes: in
             X, y = collect(task, n_states, episodes, seed=seed, workers=workers, progress=progress)
             models = [HistGradientBoostingRegressor(loss="quantile", quantile=q, max_iter=400, learning_rate=0.05,
                                                     random_state=0).fit(X, y) for q in qs]
-            data = pickle.dumps({"models": models, "quantiles": qs})
+            data = ensembles_bytes({quantile_name(q): TreeEnsemble.from_sklearn(m) for q, m in zip(qs, models)})
             meta = {"n_samples": len(y), "fit_wall_s": time.perf_counter() - t0,
                     "sha256": hashlib.sha256(data).hexdigest()}
             write_file(meta_path, json.dumps(meta))   # first: a model file never stands without its record

@@ -5,11 +5,11 @@
 from __future__ import annotations
 
 import math
-import pickle
 
 import numpy as np
 
-from .policy import BaselinePolicy, ObservationDecoder, file_digest, one_thread, positive, row_state
+from .policy import BaselinePolicy, ObservationDecoder, one_thread, positive, row_state
+from .trees import load_regressor_file
 
 #: The probe's 2A (the first half-cycle of every episode).
 PROBE = 5e-4
@@ -69,10 +69,10 @@ class ProbeReader(BaselinePolicy):
         super().__init__(decoder.two_amp_max)
         if decoder.layout["tensions"] is None or not decoder.space.varies:
             raise ValueError("the probe-and-read agent reads the tensions of a varying context (full view)")
-        if digest is not None and file_digest(path) != digest:
-            raise ValueError(f"the reader model {path!r} is not the one its spec names (digest)")
-        with open(path, "rb") as f:
-            self.model = pickle.load(f)  # noqa: S301 - the project's own cache file, checked by its digest
+        self.model = load_regressor_file(path, ("model",), digest, "reader model")["model"]
+        if self.model.n_features != 3 * decoder.dim:
+            raise ValueError(f"the reader model {path!r} reads {self.model.n_features} features, (o_0, o_1, o_1 - o_0) "
+                             f"are {3 * decoder.dim}")
         self.probe = check_probe(probe, self.two_amp_max)
         self.margin, self.dim = float(margin), decoder.dim
 
@@ -80,7 +80,7 @@ class ProbeReader(BaselinePolicy):
         st, read = probe_rows(obs, state, episode_start, self.dim)
         if read.any():
             with one_thread():
-                f = self.model.predict(features(st[read, 2:], obs[read].astype(np.float64)))
+                f = self.model.predict(features(st[read, 2:], obs[read].astype(np.float64)), sequential=True)
             st[read, 1] = np.minimum(np.exp(f + self.margin), self.two_amp_max)
         out = np.where(st[:, 0] == 0.0, self.probe, st[:, 1])
         st[:, 0] += 1.0

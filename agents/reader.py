@@ -19,7 +19,7 @@ stiffness l0 (and the end sliders that slip respond to the friction and the slop
    is read there to place the grid, on training entries, as the supervised baseline's label
    does); 5-fold out-of-fold predictions f_oof; the margin m of the ``margin`` grid whose
    episodes (the probe, then exp(f_oof + m)) give the best ``select_best`` on those entries; the
-   final regressor fitted on all of them and pickled in ``cache_dir()/reader/``.
+   final regressor fitted on all of them and saved as arrays in ``cache_dir()/reader/``.
 
 The probe's information is what a learner may honestly use: nothing of it is in the reset view
 (``slider-chain leak`` measures that view), and the agent reads only observations. It is the

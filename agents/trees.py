@@ -67,8 +67,10 @@ class TreeEnsemble:
                     "baseline": np.array(float(np.ravel(model._baseline_prediction)[0])),
                     "n_features": np.array(int(model.n_features_in_))})
 
-    def predict(self, X) -> np.ndarray:
-        """[K] float64 predictions of [K, n_features] finite inputs."""
+    def predict(self, X, sequential: bool = False) -> np.ndarray:
+        """[K] float64 predictions of [K, n_features] finite inputs. ``sequential``: the leaf values
+        added to the baseline one tree after another in the trees' order, as scikit-learn sums them
+        (its ``predict`` bit for bit); else summed pairwise (to the last bits of that)."""
         X = np.asarray(X, dtype=np.float64)
         if X.ndim != 2 or X.shape[1] != self.n_features:
             raise ValueError(f"X must have shape [K, {self.n_features}], got {X.shape}")
@@ -84,7 +86,12 @@ class TreeEnsemble:
             f = a["feature"][node]
             go_left = X[rows[:, None], np.where(inner, f, 0)] <= a["threshold"][node]
             node = np.where(inner, np.where(go_left, a["left"][node], a["right"][node]), node)
-        return float(a["baseline"]) + a["value"][node].sum(axis=1)
+        if not sequential:
+            return float(a["baseline"]) + a["value"][node].sum(axis=1)
+        out = np.full(X.shape[0], float(a["baseline"]))
+        for t in range(node.shape[1]):
+            out += a["value"][node[:, t]]
+        return out
 
 
 
@@ -124,33 +131,72 @@ def to_arrays(model):
     return LinearTrees.from_sklearn(model) if hasattr(model, "linear_") else TreeEnsemble.from_sklearn(model)
 
 
-def save_ensembles(path, ensembles: dict) -> None:
-    """Write named ensembles (``TreeEnsemble`` or ``LinearTrees``) to one ``.npz`` (arrays
-    "<name>/<field>") atomically."""
-    path = Path(path)
+def ensembles_bytes(ensembles: dict) -> bytes:
+    """The ``.npz`` bytes of named ensembles (``TreeEnsemble`` or ``LinearTrees``): arrays "<name>/<field>"."""
     buf = io.BytesIO()
     np.savez(buf, **{f"{name}/{k}": v for name, e in ensembles.items() for k, v in e.a.items()})
+    return buf.getvalue()
+
+
+def save_ensembles(path, ensembles: dict) -> None:
+    """Write named ensembles (``ensembles_bytes``) to one ``.npz`` atomically."""
+    path = Path(path)
     tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
-    tmp.write_bytes(buf.getvalue())
+    tmp.write_bytes(ensembles_bytes(ensembles))
     os.replace(tmp, path)
 
 
-def load_ensembles(path, names, linear=(), maybe_linear=()) -> dict:
+def ensemble_names(path, shown=None) -> list[str]:
+    """The names of the ensembles a ``save_ensembles`` file holds (sorted; no pickle: ``ValueError``
+    naming the file, or ``shown``, when it is not an ``.npz`` of arrays)."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            keys = list(z.files)
+    except (OSError, ValueError, EOFError) as e:
+        raise ValueError(f"{shown or path}: not a tree ensemble file ({e})") from None
+    return sorted({k.rsplit("/", 1)[0] for k in keys})
+
+
+def load_regressor_file(path, names, digest: str | None, what: str) -> dict:
+    """The ensembles ``names`` (None: all it holds) of the file ``path`` (``load_ensembles``) after its bytes are checked
+    against ``digest`` (``policy.file_digest``'s 20 hex digits; None: unchecked): the model file of a
+    learned baseline's spec. A pickle (an earlier version's ``.pkl`` cache) is refused in one line,
+    never read: unpickling runs any code the file names."""
+    import hashlib
+
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except OSError as e:
+        raise ValueError(f"the {what} {str(path)!r} cannot be read ({e.strerror})") from None
+    if digest is not None and hashlib.sha256(data).hexdigest()[:20] != digest:
+        raise ValueError(f"the {what} {str(path)!r} is not the one its spec names (digest)")
+    if path.suffix == ".pkl" or not data.startswith(b"PK"):
+        raise ValueError(f"the {what} {str(path)!r} is not a file of arrays (.npz): a pickle (an earlier version's "
+                         "cache) is never read, since unpickling runs any code it names; fit it again to write arrays")
+    if names is None:
+        names = ensemble_names(io.BytesIO(data), shown=path)
+    return load_ensembles(io.BytesIO(data), names, shown=path)
+
+
+def load_ensembles(path, names, linear=(), maybe_linear=(), shown=None) -> dict:
     """The ensembles ``names`` of a file written by ``save_ensembles`` (no pickle: ``ValueError``
     naming the file when it is not such a file, holds other arrays or a malformed ensemble); the
     names in ``linear`` are ``LinearTrees`` (their ``LINEAR_FIELDS`` too), and so are those of
-    ``maybe_linear`` whose "<name>/coef" the file holds; the others ``TreeEnsemble``."""
+    ``maybe_linear`` whose "<name>/coef" the file holds; the others ``TreeEnsemble``. ``shown``:
+    the name the errors give the file (default ``path``)."""
+    path_shown = shown or path
     try:
         with np.load(path, allow_pickle=False) as z:
             arrays = {k: z[k] for k in z.files}
     except (OSError, ValueError, EOFError) as e:
-        raise ValueError(f"{path}: not a tree ensemble file ({e})") from None
+        raise ValueError(f"{path_shown}: not a tree ensemble file ({e})") from None
     if not set(linear) | set(maybe_linear) <= set(names):
         raise ValueError(f"the linear ensembles {sorted(set(linear) | set(maybe_linear))} must be among {sorted(names)}")
     linear = set(linear) | {n for n in maybe_linear if f"{n}/coef" in arrays}
     want = {f"{n}/{k}" for n in names for k in (FIELDS | LINEAR_FIELDS if n in linear else FIELDS)}
     if set(arrays) != want:
-        raise ValueError(f"{path}: a file of the ensembles {sorted(names)} holds exactly their arrays, got "
+        raise ValueError(f"{path_shown}: a file of the ensembles {sorted(names)} holds exactly their arrays, got "
                          f"{sorted(set(arrays) ^ want)[:4]} in difference")
     out = {}
     for n in names:
@@ -159,7 +205,7 @@ def load_ensembles(path, names, linear=(), maybe_linear=()) -> dict:
             if n in linear:
                 out[n] = LinearTrees(arrays[f"{n}/coef"], arrays[f"{n}/intercept"], out[n])
         except ValueError as e:
-            raise ValueError(f"{path}: ensemble {n!r}: {e}") from None
+            raise ValueError(f"{path_shown}: ensemble {n!r}: {e}") from None
     return out
 
 

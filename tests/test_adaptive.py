@@ -34,6 +34,14 @@ def test_tree_ensemble_predicts_as_sklearn_and_round_trips(tmp_path):
     t = TreeEnsemble.from_sklearn(m)
     # the same trees summed in another order: equal to the last bits of a sum of 80 terms
     assert np.abs(t.predict(Xt) - m.predict(Xt)).max() < 1e-12
+    # summed in scikit-learn's order (the learned baselines' files): bit for bit, any loss
+    assert np.array_equal(t.predict(Xt, sequential=True), m.predict(Xt))
+    from sklearn.ensemble import HistGradientBoostingRegressor
+
+    X, y = _fitted()[1], np.sin(3 * _fitted()[1][:, 0])
+    for q in (0.1, 0.9):
+        mq = HistGradientBoostingRegressor(loss="quantile", quantile=q, max_iter=60, random_state=0).fit(X, y)
+        assert np.array_equal(TreeEnsemble.from_sklearn(mq).predict(Xt, sequential=True), mq.predict(Xt))
     save_ensembles(tmp_path / "m.npz", {"a": t, "b": t})
     back = load_ensembles(tmp_path / "m.npz", ("a", "b"))
     assert np.array_equal(back["a"].predict(Xt), t.predict(Xt))

@@ -148,7 +148,7 @@ def test_random_position_rows():
 def test_random_unjam_v1_rows():
     """The v1 table's unperturbed episodes (replica 0): the rules, a learned seed of each SB3 row,
     the identifying planner, the bound and the ceiling (the supervised and model-based rows read
-    pickled regressors of the agents' cache; the probe-and-read row: ``test_reader.py``)."""
+    regressors fitted into the agents' cache; the probe-and-read row: ``test_reader.py``)."""
     t = "random_unjam_v1"
     ld = tuned(t, "ladder")
     check(t, [(f"fixed:{tuned(t, 'best-fixed')['two_amp']}", "best-fixed", 0, True),

@@ -180,7 +180,7 @@ def test_fit_model_honours_its_sizes_and_refuses_a_model_file_without_its_record
     assert rc == 0 and seen == [10, 3], err
     one_line_error(*run(argv + ["--n-tune", "11"])[::2], "--n-tune")
     model_dir = tmp_path / "cache" / "model"
-    pkl = next(model_dir.glob("*.pkl"))
+    pkl = next(model_dir.glob("*.npz"))
     meta = pkl.with_suffix(".json")
     record = json.loads(meta.read_text())
     assert record["sha256"] == hashlib.sha256(pkl.read_bytes()).hexdigest()

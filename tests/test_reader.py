@@ -2,7 +2,6 @@
 the regressor's on the two views, kept; its actions depend on the observations alone; it refuses
 what it cannot read; and the committed row replays from the committed regressor."""
 
-import pickle
 from dataclasses import replace
 
 import numpy as np
@@ -23,23 +22,20 @@ def _own_cache(tmp_path, monkeypatch):
     monkeypatch.setenv("SLIDER_CHAIN_AGENTS_CACHE", str(tmp_path / "cache"))
 
 
-class Linear:
-    """A picklable stand-in regressor with a known answer: log 2A = w . x + b."""
-
-    def __init__(self, w, b):
-        self.w, self.b = np.asarray(w, dtype=np.float64), float(b)
-
-    def predict(self, X):
-        return X @ self.w + self.b
-
-
 def _reader(tmp_path, margin=0.05):
+    """A reader of a small fitted regressor (log 2A near log 0.012, varying with the views), saved
+    as arrays: (env, decoder, its sklearn model, the policy)."""
+    from sklearn.ensemble import HistGradientBoostingRegressor
+
+    from slider_chain_agents.trees import TreeEnsemble, save_ensembles
+
     env = make_env(TASK)
     dec = B.ObservationDecoder.from_env(env)
-    rng = np.random.default_rng(0)
-    model = Linear(1e-3 * rng.standard_normal(3 * dec.dim), np.log(0.012))
-    path = tmp_path / "reader.pkl"
-    path.write_bytes(pickle.dumps(model))
+    X = features(*probe_observations(TASK, "train", range(64), PROBE))
+    y = np.log(0.012) + 0.05 * np.tanh(X[:, 0] - X[:, 0].mean())
+    model = HistGradientBoostingRegressor(max_iter=20, min_samples_leaf=4, random_state=0).fit(X, y)
+    path = tmp_path / "reader.npz"
+    save_ensembles(path, {"model": TreeEnsemble.from_sklearn(model)})
     return env, dec, model, ProbeReader(dec, str(path), probe=PROBE, margin=margin, digest=B.file_digest(path))
 
 
@@ -65,6 +61,7 @@ def test_the_reader_swings_what_its_regressor_reads_from_the_two_views(tmp_path)
     a1, st = pol.predict(o1, state=st, episode_start=np.zeros(1, bool))
     want = np.exp(model.predict(features(o0[None], o1[None]))[0] + 0.05)
     assert pol.two_amp_max * (float(a1[0]) + 1) / 2 == pytest.approx(want, rel=1e-6)
+    assert want != pytest.approx(np.exp(np.log(0.012) + 0.05), rel=1e-9)  # the views moved it
     o2, *_ = env.step(a1)
     a2, _ = pol.predict(o2, state=st, episode_start=np.zeros(1, bool))   # kept, whatever the chain did
     assert a2[0] == a1[0]
@@ -108,20 +105,28 @@ def test_the_reader_refuses_what_it_cannot_read(tmp_path):
 
 
 def pol_path(tmp_path):
-    return str(tmp_path / "reader.pkl")
+    return str(tmp_path / "reader.npz")
 
 
 def test_the_committed_row_replays_from_the_committed_regressor():
-    """The committed regressor (``agents/models/random_unjam_v1_probe_read``) is the row's (its
-    digest) and replays the row's first episodes bit for bit (trees: float64 sums)."""
+    """The committed regressor (``agents/models/random_unjam_v1_probe_read``, arrays converted
+    from the row's pickled regressor, whose digest its record keeps) is its record's spec, and
+    replays the row's first 16 episodes of each set bit for bit (trees summed in scikit-learn's
+    order)."""
+    import json
+
     rows = [r for r in load_result(RESULTS / f"{TASK}_eval.json")["rows"] if r["spec"] == "probe-read"]
     assert len(rows) == 1
     row = rows[0]
-    spec = dict(row["policies"][0])
-    path = MODELS / "random_unjam_v1_probe_read" / "model.pkl"
-    assert B.file_digest(path) == spec["digest"]
+    run = json.loads((MODELS / "random_unjam_v1_probe_read" / "run.json").read_text())
+    assert run["converted_from"]["digest"] == row["policies"][0]["digest"]
+    spec = dict(run["spec"])
+    path = MODELS / "random_unjam_v1_probe_read" / "model.npz"
+    assert B.file_digest(path) == spec["digest"] and not list(path.parent.glob("*.pkl"))
+    assert {k: v for k, v in spec.items() if k not in ("path", "digest")} == \
+        {k: v for k, v in row["policies"][0].items() if k not in ("path", "digest")}
     spec["path"] = str(path)
-    assert_replays(TASK, row, spec, 3)
+    assert_replays(TASK, row, spec, 16)
 
 
 def test_fit_reader_labels_the_state_after_the_probe_and_picks_its_best_margin(monkeypatch):
@@ -138,14 +143,17 @@ def test_fit_reader_labels_the_state_after_the_probe_and_picks_its_best_margin(m
     # the labels are the best amplitudes of probe-then-fixed episodes, not of the bare swing's
     after = B.per_state_bound(TASK, "train", range(48), policy={"policy": "probe-fixed", "probe": 5e-4})
     bare = B.per_state_bound(TASK, "train", range(48))
-    with open(spec["path"], "rb") as f:
-        model = pickle.load(f)
+    from slider_chain_agents.trees import load_ensembles
+
+    assert spec["path"].endswith(".npz")
+    model = load_ensembles(spec["path"], ("model",))["model"]
     X = features(*probe_observations(TASK, "train", range(48), 5e-4))
     assert after["two_amp"] != bare["two_amp"]
-    # the pickled regressor is the one fitted on these features and these labels (a deterministic fit)
+    # the saved regressor is the one fitted on these features and these labels (a deterministic
+    # fit), as arrays that predict as scikit-learn does bit for bit
     ref = B.gbm().fit(X, np.log(after["two_amp"]))
-    assert np.array_equal(model.predict(X), ref.predict(X))
-    assert not np.array_equal(model.predict(X), B.gbm().fit(X, np.log(bare["two_amp"])).predict(X))
+    assert np.array_equal(model.predict(X, sequential=True), ref.predict(X))
+    assert not np.array_equal(model.predict(X, sequential=True), B.gbm().fit(X, np.log(bare["two_amp"])).predict(X))
 
 
 def test_the_probes_response_tells_the_critical_amplitude_that_the_reset_view_does_not():

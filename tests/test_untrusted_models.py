@@ -720,11 +720,49 @@ def test_a_replay_buffer_is_saved_without_pickle_and_checked(tmp_path):
     assert not (tmp_path / "x").exists()
 
 
-def test_the_supervised_policy_checks_the_digest_before_unpickling(tmp_path, marker):
-    p = tmp_path / "model.pkl"
+@pytest.mark.parametrize("kind", ["supervised", "model", "probe-read"])
+@pytest.mark.parametrize("suffix", [".pkl", ".npz"])
+def test_the_learned_baselines_read_no_pickle_even_of_the_right_digest(tmp_path, marker, kind, suffix):
+    """The model file of a supervised, model-based or probe-and-read spec is arrays: a crafted
+    pickle there, under either name and with the digest its spec names, is refused in one line
+    and runs nothing; a wrong digest is refused before the file is parsed."""
+    from slider_chain_agents.probe_policies import ProbeReader
+
+    cls = {"supervised": B.Supervised, "model": B.ModelPolicy, "probe-read": ProbeReader}[kind]
+    dec = B.ObservationDecoder.for_task("random_unjam_v1")
+    p = tmp_path / f"model{suffix}"
     p.write_bytes(pickle.dumps(Payload(marker)))
-    with pytest.raises(ValueError, match="digest"):
-        B.Supervised(B.ObservationDecoder.for_task("random_unjam_v1"), str(p), digest="0" * 20)
+    with pytest.raises(ValueError) as e:
+        cls(dec, str(p), digest=B.file_digest(p))
+    one_line(e, str(p), "pickle", "never read")
+    with pytest.raises(ValueError) as e:
+        cls(dec, str(p), digest="0" * 20)
+    one_line(e, str(p), "digest")
+
+
+def test_the_learned_baselines_refuse_array_files_of_another_shape(tmp_path):
+    """An array file of the wrong ensembles or widths: one line naming the file."""
+    from sklearn.ensemble import HistGradientBoostingRegressor
+
+    from slider_chain_agents.probe_policies import ProbeReader
+    from slider_chain_agents.trees import TreeEnsemble, save_ensembles
+
+    dec = B.ObservationDecoder.for_task("random_unjam_v1")
+    r = np.random.default_rng(0)
+    t = TreeEnsemble.from_sklearn(HistGradientBoostingRegressor(max_iter=5).fit(r.normal(size=(64, 4)), r.normal(size=64)))
+    p = tmp_path / "m.npz"
+    save_ensembles(p, {"model": t})
+    for cls in (B.Supervised, ProbeReader):
+        with pytest.raises(ValueError) as e:
+            cls(dec, str(p))
+        one_line(e, str(p), "reads 4 features")
+    with pytest.raises(ValueError) as e:
+        B.ModelPolicy(dec, str(p))
+    one_line(e, str(p), "q<level>")
+    save_ensembles(p, {"q0.1": t, "q0.5": t})
+    with pytest.raises(ValueError) as e:
+        B.ModelPolicy(dec, str(p))
+    one_line(e, str(p), "at least 3")
 
 
 # ---------------------------------------------------------------------------------- training writes data

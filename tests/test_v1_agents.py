@@ -4,7 +4,6 @@ planner, and Optuna tuning. Each builds the real component (real simulations, re
 budgets small enough for the default suite; the caches go to a temporary directory."""
 
 import json
-import pickle
 from dataclasses import replace
 
 import numpy as np
@@ -55,15 +54,16 @@ def test_supervised_baseline_acts_by_its_regressor_and_margin(monkeypatch):
     j = small.margin.index(spec["margin"])
     succ, heat = np.array(res.success_rate), np.array(res.mean_heat)
     assert succ[j] == succ.max() and heat[j] == heat[succ == succ.max()].min()
-    # the policy: 2A = exp(f(obs) + margin) of the pickled regressor at reset, kept for the episode
-    with open(spec["path"], "rb") as f:
-        model = pickle.load(f)
+    # the policy: 2A = exp(f(obs) + margin) of the saved regressor (arrays) at reset, kept for the episode
+    from slider_chain_agents.trees import load_ensembles
+
+    model = load_ensembles(spec["path"], ("model",))["model"]
     env = make_env(TASK)
     pol = B.make_policy(spec, env, TASK)
     obs = _reset_obs(TASK, "eval", [0, 1, 2])
     ta, state = pol.two_amps(obs, None, np.array([True, True, True]))
-    expect = np.minimum(np.exp(model.predict(obs.astype(np.float64)) + spec["margin"]), 0.03)
-    np.testing.assert_allclose(ta, expect, rtol=1e-12)
+    expect = np.minimum(np.exp(model.predict(obs.astype(np.float64), sequential=True) + spec["margin"]), 0.03)
+    np.testing.assert_array_equal(ta, expect)
     assert len(set(np.round(ta, 12))) == 3  # it reads the observation: three chains, three swings
     ta2, _ = pol.two_amps(obs[::-1], state, np.array([False, False, False]))
     np.testing.assert_array_equal(ta2, ta)
@@ -85,14 +85,16 @@ def test_model_based_agent_inverts_its_quantile_models():
     assert spec["policy"] == "model" and spec["q"] in M.Q_GRID and res["n_samples"] > 12
     env = make_env(TASK)
     pol = B.make_policy(spec, env, TASK)
-    with open(spec["path"], "rb") as f:
-        saved = pickle.load(f)
+    from slider_chain_agents.learned import quantile_name
+    from slider_chain_agents.trees import load_ensembles
+
+    saved = load_ensembles(spec["path"], [quantile_name(q) for q in M.QUANTILES])
     obs = _reset_obs(TASK, "eval", [0, 1])
     ta, _ = pol.two_amps(obs, None, np.array([True, True]))
     grid = np.linspace(0.0, 0.03, B.ModelPolicy.GRID + 1)[1:]
     for k in range(2):  # the smallest 2A of the grid whose q-quantile jump reaches D = 10 from x = 0
         feats = np.column_stack([np.repeat(obs[k:k + 1].astype(np.float64), grid.size, axis=0), np.log(grid)])
-        jq = saved["models"][spec["q"]].predict(feats)
+        jq = saved[quantile_name(M.QUANTILES[spec["q"]])].predict(feats, sequential=True)
         ok = np.flatnonzero(jq >= 10.0)
         assert ta[k] == (grid[ok[0]] if ok.size else grid[-1])
     env.close()
