@@ -88,10 +88,8 @@ class TreeEnsemble:
             node = np.where(inner, np.where(go_left, a["left"][node], a["right"][node]), node)
         if not sequential:
             return float(a["baseline"]) + a["value"][node].sum(axis=1)
-        out = np.full(X.shape[0], float(a["baseline"]))
-        for t in range(node.shape[1]):
-            out += a["value"][node[:, t]]
-        return out
+        v = np.concatenate([np.full((X.shape[0], 1), float(a["baseline"])), a["value"][node]], axis=1)
+        return np.add.accumulate(v, axis=1)[:, -1].copy()   # left to right: scikit-learn's order
 
 
 
