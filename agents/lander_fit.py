@@ -415,12 +415,11 @@ def fit_lander(task: str, use_cache: bool = True, progress: bool = False,
     win = data["U1"] > data["L1"]
     best = {"policy": "land", "path": str(path), "probe": PROBE, "margin_first": sel["margin_first"],
             "margin_next": sel["margin_next"], "heat_cap": HEAT_CAP, "digest": file_digest(path)}
-    params = list(range(len(sel["grid"])))
     search = Search("land", task, "train", len(tune), sel["grid"], sel["grid_success"], sel["grid_heat"], best,
                     sel["success"], sel["heat"], time.perf_counter() - t0,
                     {"readers": stats, "n_fit": N_FIT, "window_share": float(win.mean()),
                      "window_width_median": float(np.median((data["U1"] - data["L1"])[win])),
-                     "heat_bar": HEAT_BAR, "n_grid": len(params), "dagger_rounds": rounds,
+                     "heat_bar": HEAT_BAR, "n_grid": len(sel["grid"]), "dagger_rounds": rounds,
                      "visited_states": [len(v["entry"]) for v in visited],
                      "seconds": {"data": t_data, "fit": t_fit, "selection": t_sel, "dagger": t_dagger}})
     save_fit_record(rec_path, search)
