@@ -48,9 +48,7 @@ class Supervised(BaselinePolicy):
 
     def __init__(self, decoder: ObservationDecoder, path: str, margin: float = 0.0, digest: str | None = None):
         super().__init__(decoder.two_amp_max)
-        self.model = load_regressor_file(path, ("model",), digest, "supervised model")["model"]
-        if self.model.n_features != decoder.dim:
-            raise ValueError(f"the supervised model {path!r} reads {self.model.n_features} features, the view has {decoder.dim}")
+        self.model = load_regressor_file(path, ("model",), digest, "supervised model", decoder.dim, "the view's entries")["model"]
         self.margin = float(margin)
 
     def two_amps(self, obs, state, episode_start):
@@ -76,13 +74,10 @@ class ModelPolicy(BaselinePolicy):
     def __init__(self, decoder: ObservationDecoder, path: str, q: int = 1, kappa: float = 0.0,
                  digest: str | None = None):
         super().__init__(decoder.two_amp_max)
-        ens = load_regressor_file(path, None, digest, "model-based agent's model")
+        ens = load_regressor_file(path, lambda found: [quantile_name(q) for q in quantile_levels(path, found)], digest,
+                                  "model-based agent's model", decoder.dim + 1, "the view and log 2A")
         self.quantiles = quantile_levels(path, list(ens))
         self.models = [ens[quantile_name(q)] for q in self.quantiles]
-        for m in self.models:
-            if m.n_features != decoder.dim + 1:
-                raise ValueError(f"the model {path!r} reads {m.n_features} features, expected {decoder.dim + 1} "
-                                 "(the view and log 2A)")
         self.decoder, self.q, self.kappa = decoder, int(q), float(kappa)
         self.grid = np.linspace(0.0, self.two_amp_max, self.GRID + 1)[1:]
 

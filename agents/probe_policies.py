@@ -69,10 +69,8 @@ class ProbeReader(BaselinePolicy):
         super().__init__(decoder.two_amp_max)
         if decoder.layout["tensions"] is None or not decoder.space.varies:
             raise ValueError("the probe-and-read agent reads the tensions of a varying context (full view)")
-        self.model = load_regressor_file(path, ("model",), digest, "reader model")["model"]
-        if self.model.n_features != 3 * decoder.dim:
-            raise ValueError(f"the reader model {path!r} reads {self.model.n_features} features, (o_0, o_1, o_1 - o_0) "
-                             f"are {3 * decoder.dim}")
+        self.model = load_regressor_file(path, ("model",), digest, "reader model", 3 * decoder.dim,
+                                         "(o_0, o_1, o_1 - o_0)")["model"]
         self.probe = check_probe(probe, self.two_amp_max)
         self.margin, self.dim = float(margin), decoder.dim
 
