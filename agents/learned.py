@@ -10,9 +10,8 @@ import math
 
 import numpy as np
 
-from .policy import BaselinePolicy, ObservationDecoder, one_thread
+from .policy import BaselinePolicy, ObservationDecoder, load_regressor_file, one_thread
 from .policy import row_state as _row_state
-from .trees import load_regressor_file
 
 
 def quantile_name(q: float) -> str:

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+from io import BytesIO
 from pathlib import Path
 
 from slider_env.benchmark.policies import BaselinePolicy, positive, row_state  # noqa: F401  (the agents' interface)
@@ -32,9 +33,43 @@ def one_thread():
     return threadpool_limits(1)
 
 
+def bytes_digest(data: bytes) -> str:
+    """The first 20 hex digits of the SHA-256 of ``data`` (a saved model's identity in a policy spec)."""
+    return hashlib.sha256(data).hexdigest()[:20]
+
+
 def file_digest(path) -> str:
-    """The first 20 hex digits of a file's SHA-256 (a saved model's identity in a policy spec)."""
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:20]
+    """``bytes_digest`` of a file's bytes."""
+    return bytes_digest(Path(path).read_bytes())
+
+
+def load_regressor_file(path, names, digest: str | None, what: str, n_features: int, inputs: str) -> dict:
+    """The ensembles ``names`` (or a callable from the names the file holds to those, which may
+    refuse them with ``ValueError``) of the file ``path`` (``load_ensembles``) after
+    its bytes are checked against ``digest`` (``bytes_digest`` of the bytes that are then parsed;
+    None: unchecked), each reading ``n_features`` inputs (``inputs`` says
+    which, for the error): the model file of a learned baseline's spec. A pickle (an earlier
+    version's ``.pkl`` cache) is refused in one line, never read: unpickling runs any code the file
+    names."""
+    from .trees import ensemble_names, load_ensembles
+
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except OSError as e:
+        raise ValueError(f"the {what} {str(path)!r} cannot be read ({e.strerror})") from None
+    if digest is not None and bytes_digest(data) != digest:
+        raise ValueError(f"the {what} {str(path)!r} is not the one its spec names (digest)")
+    if path.suffix == ".pkl" or not data.startswith(b"PK"):
+        raise ValueError(f"the {what} {str(path)!r} is not a file of arrays (.npz): a pickle (an earlier version's "
+                         "cache) is never read, since unpickling runs any code it names; fit it again to write arrays")
+    if callable(names):
+        names = names(ensemble_names(BytesIO(data), shown=path))
+    out = load_ensembles(BytesIO(data), names, shown=path)
+    for e in out.values():
+        if e.n_features != n_features:
+            raise ValueError(f"the {what} {str(path)!r} reads {e.n_features} features, {inputs} are {n_features}")
+    return out
 
 
 def log_margin(name: str, v) -> float:

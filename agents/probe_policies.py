@@ -8,8 +8,14 @@ import math
 
 import numpy as np
 
-from .policy import BaselinePolicy, ObservationDecoder, one_thread, positive, row_state
-from .trees import load_regressor_file
+from .policy import (
+    BaselinePolicy,
+    ObservationDecoder,
+    load_regressor_file,
+    one_thread,
+    positive,
+    row_state,
+)
 
 #: The probe's 2A (the first half-cycle of every episode).
 PROBE = 5e-4

@@ -155,35 +155,6 @@ def ensemble_names(path, shown=None) -> list[str]:
     return sorted({k.rsplit("/", 1)[0] for k in keys})
 
 
-def load_regressor_file(path, names, digest: str | None, what: str, n_features: int, inputs: str) -> dict:
-    """The ensembles ``names`` (or a callable from the names the file holds to those, which may
-    refuse them with ``ValueError``) of the file ``path`` (``load_ensembles``) after
-    its bytes are checked against ``digest`` (``policy.file_digest``'s 20 hex digits, of the bytes
-    that are then parsed; None: unchecked), each reading ``n_features`` inputs (``inputs`` says
-    which, for the error): the model file of a learned baseline's spec. A pickle (an earlier
-    version's ``.pkl`` cache) is refused in one line, never read: unpickling runs any code the file
-    names."""
-    import hashlib
-
-    path = Path(path)
-    try:
-        data = path.read_bytes()
-    except OSError as e:
-        raise ValueError(f"the {what} {str(path)!r} cannot be read ({e.strerror})") from None
-    if digest is not None and hashlib.sha256(data).hexdigest()[:20] != digest:
-        raise ValueError(f"the {what} {str(path)!r} is not the one its spec names (digest)")
-    if path.suffix == ".pkl" or not data.startswith(b"PK"):
-        raise ValueError(f"the {what} {str(path)!r} is not a file of arrays (.npz): a pickle (an earlier version's "
-                         "cache) is never read, since unpickling runs any code it names; fit it again to write arrays")
-    if callable(names):
-        names = names(ensemble_names(io.BytesIO(data), shown=path))
-    out = load_ensembles(io.BytesIO(data), names, shown=path)
-    for e in out.values():
-        if e.n_features != n_features:
-            raise ValueError(f"the {what} {str(path)!r} reads {e.n_features} features, {inputs} are {n_features}")
-    return out
-
-
 def load_ensembles(path, names, linear=(), maybe_linear=(), shown=None) -> dict:
     """The ensembles ``names`` of a file written by ``save_ensembles`` (no pickle: ``ValueError``
     naming the file when it is not such a file, holds other arrays or a malformed ensemble); the
