@@ -200,13 +200,15 @@ agents-v1-adapt-linear: setup
 
 # The learned lander of v1 position (spec land): its fit (the training chains' landing windows,
 # cached in chunks) and learning curve, its row added to the committed table, its module committed;
-# then the DAgger round measured (not the committed lander: its curve beside).
+# then the DAgger round measured (not the committed lander: its curve beside), and what a one-swing
+# reader needs from the context, measured on the same windows (~20 minutes).
 agents-v1-land: setup
 	$(VENV)/bin/slider-chain fit-land --task random_position_v1 --curve --out agents/results --force
 	NUMBA_NUM_THREADS=1 $(VENV)/bin/slider-chain evaluate --task random_position_v1 --add --force --out agents/results \
 	  --rows-dir slider_env/benchmark/reference/SliderChainRandomPosition-v1 --workers 2 --replicas 3 --policy land
 	$(PY) -m slider_chain_agents.lander_fit --commit agents/models/random_position_v1_land --force
 	$(VENV)/bin/slider-chain fit-land --task random_position_v1 --dagger-rounds 1 --curve --out agents/results --force
+	$(PY) -m slider_chain_agents.context_value --out agents/results --force
 
 # The rest-checked identifying planner (spec identify-rest, not learned): its rows added to both v1
 # tables (the other rows kept as they are).

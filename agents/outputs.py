@@ -173,6 +173,21 @@ def write_file(path, data) -> None:
         raise ValueError(f"cannot write {str(path)!r} ({e.strerror or e}); the file is left as it was") from None
 
 
+def write_measurement(path, force: bool, measure) -> int:
+    """Write the JSON of ``measure()`` into ``path`` (``write_file``) and print it; when ``path``
+    exists and not ``force``, a one-line ``SystemExit`` before anything is measured. Returns 0."""
+    import json
+
+    path = Path(path)
+    if path.exists() and not force:
+        raise SystemExit(f"{path} exists (--force replaces it)")
+    text = json.dumps(measure(), indent=1) + "\n"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_file(path, text)
+    print(text, end="")
+    return 0
+
+
 def save_model(model, path) -> None:
     """An SB3 model's ``save`` zip into ``path`` through ``write_file``."""
     buf = io.BytesIO()

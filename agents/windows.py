@@ -24,7 +24,6 @@ more chains would close what the context does not.
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 import numpy as np
@@ -32,7 +31,7 @@ import numpy as np
 from .adaptive import features
 from .fits import gbm
 from .lander_fit import ROWS, _play, _vector_env, _window
-from .outputs import write_file
+from .outputs import write_measurement
 from .policy import ObservationDecoder
 
 TASK = "random_position_v1"
@@ -113,13 +112,7 @@ def main(argv=None) -> int:
     if not 16 <= a.n <= 4096:
         raise SystemExit(f"--n must satisfy 16 <= n <= 4096, got {a.n}")
     path = Path(a.out) / ("position_windows_v1.json" if a.probe == PROBE else f"position_windows_v1_probe{a.probe:g}.json")
-    if path.exists() and not a.force:
-        raise SystemExit(f"{path} exists (--force replaces it)")
-    res = windows(a.probe, a.n)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    write_file(path, json.dumps(res, indent=1) + "\n")
-    print(json.dumps(res, indent=1))
-    return 0
+    return write_measurement(path, a.force, lambda: windows(a.probe, a.n))
 
 
 if __name__ == "__main__":
