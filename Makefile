@@ -201,7 +201,7 @@ agents-v1-adapt-linear: setup
 # The learned lander of v1 position (spec land): its fit (the training chains' landing windows,
 # cached in chunks) and learning curve, its row added to the committed table, its module committed;
 # then the DAgger round measured (not the committed lander: its curve beside), and what a one-swing
-# reader needs from the context, measured on the same windows (~20 minutes).
+# reader needs from the context, measured on the same windows (~19 minutes).
 agents-v1-land: setup
 	$(VENV)/bin/slider-chain fit-land --task random_position_v1 --curve --out agents/results --force
 	NUMBA_NUM_THREADS=1 $(VENV)/bin/slider-chain evaluate --task random_position_v1 --add --force --out agents/results \

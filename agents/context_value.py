@@ -20,7 +20,9 @@ chains that have a window (``window_share``).
    adaptive features, the force change of each slider over the probe and its sorted copy, each
    spring's slip signature and the probe's jump), their residual std, tan alpha's curve over
    ``CURVE_SIZES`` train entries, and the reader given the estimates (stacked out of fold: RMA's
-   adaptation module feeding its base).
+   adaptation module feeding its base); and the same estimators from the view the lander's first
+   swing leaves when it falls short of the window by each fraction of ``lander_fit.SHORTS``
+   (``after_swing``: most sliders have slid once, as on the lander's second swing).
 3. **Whether the trees limit it** (``conv``): a translation-equivariant 1-D conv net over the
    sliders (``conv_oof``) in place of the trees, for the reader of the views, the reader given the
    true context, and the tan alpha estimate.
@@ -38,7 +40,8 @@ import numpy as np
 
 from .adaptive import features, slider_forces
 from .fits import gbm
-from .lander_fit import PROBE, ROWS, _play, _vector_env, window_data
+from .lander import NEXT_ENTRIES
+from .lander_fit import PROBE, ROWS, SHORTS, _play, _vector_env, window_data
 from .outputs import write_measurement
 from .policy import ObservationDecoder
 from .windows import CONTEXT, TASK, context_features, reader_scores
@@ -208,6 +211,23 @@ def estimates(dec: ObservationDecoder, C: np.ndarray, n: int) -> tuple[dict, dic
     return out, oof_first
 
 
+def after_swing(dec: ObservationDecoder, d: dict, C: np.ndarray, X: np.ndarray) -> dict:
+    """{short: {"rows", entry: scores}}: the estimators of ``ESTIMATED`` from the view after the
+    first swing that fell short of the window by ``short`` (``lander_fit.window_data``'s o2, on the
+    rows still in play): its sliders' forces and the same sorted, ``lander.NEXT_ENTRIES``, and the
+    adaptive features ``X`` of the views before it."""
+    out = {}
+    for j, short in enumerate(SHORTS):
+        live = d["live"][:, j]
+        o2 = np.asarray(d["o2"][:, j], np.float64)
+        f2 = slider_forces(dec.tensions(o2))
+        F = np.concatenate([f2, np.sort(f2, axis=1), o2[:, [dec.layout[k] for k in NEXT_ENTRIES]], X], axis=1)[live]
+        out[f"{short:g}"] = {"rows": int(live.sum()),
+                             **{k: _fit_scores(C[live, CONTEXT.index(k)], _oof(F, C[live, CONTEXT.index(k)]))
+                                for k in ESTIMATED}}
+    return out
+
+
 def measure(n: int = 4096, conv: bool = True) -> dict:
     """The measurement of the module docstring on the first ``n`` train entries."""
     dec = ObservationDecoder.for_task(TASK)
@@ -220,6 +240,7 @@ def measure(n: int = 4096, conv: bool = True) -> dict:
            "needs": needs(X, C, c, w)}
     est, oof = estimates(dec, C, n)
     res["estimates"] = est
+    res["estimates after the first swing"] = after_swing(dec, d, C, X)
     res["views + estimated context"] = reader_scores(np.concatenate([X, np.stack([oof[k] for k in ESTIMATED], 1)], 1), c, w)
     if conv:
         f = slider_forces(dec.tensions(np.asarray(d["o0"], np.float64)))
@@ -235,7 +256,7 @@ def measure(n: int = 4096, conv: bool = True) -> dict:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m slider_chain_agents.context_value", description=__doc__.split("\n")[0])
     p.add_argument("--n", type=int, default=4096, help="train entries (16 <= n <= 4096, default 4096)")
-    p.add_argument("--no-conv", action="store_true", help="skip the conv net (part 3: ~15 of the run's ~20 minutes on 2 cores)")
+    p.add_argument("--no-conv", action="store_true", help="skip the conv net (part 3: ~15 of the run's ~19 minutes on 2 cores)")
     p.add_argument("--out", default="slider-chain-out")
     p.add_argument("--force", action="store_true", help="replace the file --out holds")
     a = p.parse_args(argv)

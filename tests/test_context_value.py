@@ -98,6 +98,7 @@ def test_the_committed_measurement_has_every_entry_its_constants_name():
     assert res["n"] == 4096 and res["context"] == list(V.CONTEXT) and res["probe"] == V.PROBE
     assert set(res["needs"]["views + noisy tan_alpha"]) == {f"{s:g}" for s in V.NOISE}
     assert set(res["estimates"]) == {f"{p:g}" for p in V.PROBES}
+    assert set(res["estimates after the first swing"]) == {f"{u:g}" for u in V.SHORTS}
     assert [row["n"] for row in res["estimates"][f"{V.PROBE:g}"]["tan_alpha curve"]] == [m for m in V.CURVE_SIZES if m < 4096]
     landed = [res["needs"]["views"], res["views + estimated context"], res["needs"]["views + true context"]]
     assert all(0 <= s["one_swing_landed"] <= res["window_share"] for s in landed)
