@@ -15,9 +15,9 @@ chains that have a window (``window_share``).
    (``adaptive.features``) given in addition nothing, the true context, each true context entry
    alone, and tan alpha with Gaussian noise of each std of ``NOISE``; and the true context with
    log l0 but no view of the state at all.
-2. **How much the views give** (``estimates``): out-of-fold regressors (``fits.gbm``) of tan alpha
-   and mu_s from the views after a probe of each 2A of ``PROBES`` (``estimate_features``: the
-   adaptive features, the force change of each slider over the probe and its sorted copy, each
+2. **How much the views give** (``estimates``): out-of-fold regressors (``fits.out_of_fold`` of
+   ``fits.gbm``) of tan alpha and mu_s from the views after a probe of each 2A of ``PROBES``
+   (``estimate_features``: the adaptive features, the force change of each slider over the probe and its sorted copy, each
    spring's slip signature and the probe's jump), their residual std, tan alpha's curve over
    ``CURVE_SIZES`` train entries, and the reader given the estimates (stacked out of fold: RMA's
    adaptation module feeding its base); and the same estimators from the view the lander's first
@@ -39,12 +39,12 @@ from pathlib import Path
 import numpy as np
 
 from .adaptive import features, slider_forces
-from .fits import gbm
+from .fits import out_of_fold
 from .lander import NEXT_ENTRIES
 from .lander_fit import PROBE, ROWS, SHORTS, _play, _vector_env, window_data
 from .outputs import write_measurement
 from .policy import ObservationDecoder
-from .windows import CONTEXT, TASK, context_features, reader_scores
+from .windows import CONTEXT, TASK, context_features, landing_scores, reader_scores
 
 #: The probes (2A) whose views the context estimates read (the first is the lander's).
 PROBES = (PROBE, 5e-4, 2e-3)
@@ -97,12 +97,6 @@ def estimate_features(decoder: ObservationDecoder, o0: np.ndarray, o1: np.ndarra
     l0 = np.exp(X[:, -1])
     sig = (t1 - t0) / (-l0[:, None] * 0.5 * probe) - 1.0
     return np.concatenate([X, df, np.sort(df, axis=1), sig, np.asarray(jump, np.float64)[:, None]], axis=1)
-
-
-def _oof(X: np.ndarray, y: np.ndarray) -> np.ndarray:
-    from sklearn.model_selection import KFold, cross_val_predict
-
-    return cross_val_predict(gbm(), X, y, cv=KFold(5, shuffle=True, random_state=0))
 
 
 def _fit_scores(y: np.ndarray, oof: np.ndarray) -> dict:
@@ -165,9 +159,7 @@ def conv_reader_scores(per_slider: np.ndarray, extra: np.ndarray, c: np.ndarray,
                        conv: dict = CONV) -> dict:
     """``windows.reader_scores`` with ``conv_oof`` in place of the trees."""
     has = w > 0
-    r = c[has] - conv_oof(per_slider[has], extra[has], c[has], conv)
-    return {"centre_r2": float(1 - r.var() / c[has].var()), "residual_std": float(r.std()),
-            "one_swing_landed": float((np.abs(r) < 0.5 * w[has]).sum() / len(c))}
+    return landing_scores(c, w, conv_oof(per_slider[has], extra[has], c[has], conv))
 
 
 def _slider_channels(f: np.ndarray) -> np.ndarray:
@@ -200,13 +192,13 @@ def estimates(dec: ObservationDecoder, C: np.ndarray, n: int) -> tuple[dict, dic
         row = {}
         for k in ESTIMATED:
             y = C[:, CONTEXT.index(k)]
-            oof = _oof(F, y)
+            oof = out_of_fold(F, y)
             row[k] = _fit_scores(y, oof)
             if probe == PROBE:
                 oof_first[k] = oof
         if probe == PROBE:
             y = C[:, CONTEXT.index("tan_alpha")]
-            row["tan_alpha curve"] = [{"n": m, **_fit_scores(y[:m], _oof(F[:m], y[:m]))} for m in CURVE_SIZES if m < n]
+            row["tan_alpha curve"] = [{"n": m, **_fit_scores(y[:m], out_of_fold(F[:m], y[:m]))} for m in CURVE_SIZES if m < n]
         out[f"{probe:g}"] = {"moved_share": float(np.mean(np.abs(x) > 0.0)), **row}
     return out, oof_first
 
@@ -223,7 +215,7 @@ def after_swing(dec: ObservationDecoder, d: dict, C: np.ndarray, X: np.ndarray) 
         f2 = slider_forces(dec.tensions(o2))
         F = np.concatenate([f2, np.sort(f2, axis=1), o2[:, [dec.layout[k] for k in NEXT_ENTRIES]], X], axis=1)[live]
         out[f"{short:g}"] = {"rows": int(live.sum()),
-                             **{k: _fit_scores(C[live, CONTEXT.index(k)], _oof(F, C[live, CONTEXT.index(k)]))
+                             **{k: _fit_scores(C[live, CONTEXT.index(k)], out_of_fold(F, C[live, CONTEXT.index(k)]))
                                 for k in ESTIMATED}}
     return out
 

@@ -28,6 +28,14 @@ def gbm():
     return HistGradientBoostingRegressor(max_iter=300, learning_rate=0.05, random_state=0)
 
 
+def out_of_fold(X: np.ndarray, y: np.ndarray, model=gbm) -> np.ndarray:
+    """Out-of-fold predictions [K] of ``y`` by ``model()`` over ``KFold(5, shuffle=True,
+    random_state=0)`` (the folds of every out-of-fold score of the agents)."""
+    from sklearn.model_selection import KFold, cross_val_predict
+
+    return cross_val_predict(model(), X, y, cv=KFold(5, shuffle=True, random_state=0))
+
+
 #: The ridge's penalties (chosen by its own leave-one-out cross-validation, ``RidgeCV``).
 RIDGE_ALPHAS = tuple(float(a) for a in np.logspace(-4, 3, 15))
 _RIDGE_BOOST = []

@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from .adaptive import features
-from .fits import gbm
+from .fits import gbm, out_of_fold
 from .lander_fit import ROWS, _play, _vector_env, _window
 from .outputs import write_measurement
 from .policy import ObservationDecoder
@@ -57,11 +57,14 @@ def reader_scores(X: np.ndarray, c: np.ndarray, w: np.ndarray) -> dict:
     ``KFold(5, shuffle, random_state=0)``) of the log centres ``c`` [K] from ``X`` [K, F] over the
     chains whose window width ``w`` [K] is positive; a chain lands in one swing when |c - f| < w / 2
     (the share is over all K chains: a chain without a window lands in none)."""
-    from sklearn.model_selection import KFold, cross_val_predict
-
     has = w > 0
-    oof = cross_val_predict(gbm(), X[has], c[has], cv=KFold(5, shuffle=True, random_state=0))
-    r = c[has] - oof
+    return landing_scores(c, w, out_of_fold(X[has], c[has], gbm))
+
+
+def landing_scores(c: np.ndarray, w: np.ndarray, predicted: np.ndarray) -> dict:
+    """``reader_scores``'s dict of the predictions ``predicted`` of the centres ``c[w > 0]``."""
+    has = w > 0
+    r = c[has] - predicted
     return {"centre_r2": float(1 - r.var() / c[has].var()), "residual_std": float(r.std()),
             "one_swing_landed": float((np.abs(r) < 0.5 * w[has]).sum() / len(c))}
 
